@@ -1,0 +1,1 @@
+"""rgen-jax: ReinforceGen as a JAX/MJX vectorised trainer."""

@@ -1,0 +1,1 @@
+"""Task scenes (MJCF) and task definitions; `tasks.common` holds the arena and the Panda."""

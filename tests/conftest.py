@@ -1,0 +1,44 @@
+"""Test session setup: MJX-friendly XLA flags on CPU, persistent compile cache, shared envs."""
+
+import os
+
+# Must be set before JAX initialises its backends (see DESIGN.md "Performance and tests").
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import pathlib  # noqa: E402
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+_CACHE = pathlib.Path(
+    os.environ.get("RGEN_JAX_TEST_CACHE", pathlib.Path(__file__).parent.parent / ".jax_cache")
+)
+jax.config.update("jax_compilation_cache_dir", str(_CACHE))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+@pytest.fixture(scope="session")
+def box_model():
+    from tasks.common import box_scene
+
+    return box_scene()
+
+
+@pytest.fixture(scope="session")
+def env(box_model):
+    """The box scene without cameras (physics tests)."""
+    from rgen_jax.sim import Env, EnvConfig
+
+    return Env(box_model, EnvConfig(cameras=(), horizon=1000), objects=("box",))
+
+
+@pytest.fixture(scope="session")
+def jit_step(env):
+    return jax.jit(env.step)
+
+
+@pytest.fixture(scope="session")
+def jit_reset(env):
+    return jax.jit(env.reset)
