@@ -96,17 +96,21 @@ def camera_rays(fovy_deg: float, height: int, width: int) -> np.ndarray:
     return dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)
 
 
+def geom_rgba(model: mujoco.MjModel) -> np.ndarray:
+    """(ngeom, 4) colour of every geom: its material's where it has one, else its own rgba."""
+    if model.nmat == 0:
+        return np.array(model.geom_rgba)
+    has_mat = (model.geom_matid >= 0)[:, None]
+    return np.where(has_mat, model.mat_rgba[np.maximum(model.geom_matid, 0)], model.geom_rgba)
+
+
 def drawn_geoms(model: mujoco.MjModel, geomgroup: tuple[int, ...]) -> np.ndarray:
     """Ids of the geoms a camera draws: in `geomgroup` and not fully transparent.
 
     Raises:
       ValueError: a drawn geom is a mesh or height field (not supported by this renderer).
     """
-    rgba = np.where(
-        (model.geom_matid >= 0)[:, None],
-        model.mat_rgba[np.maximum(model.geom_matid, 0)],
-        model.geom_rgba,
-    )
+    rgba = geom_rgba(model)
     keep = np.isin(model.geom_group, geomgroup) & (rgba[:, 3] > 0)
     ids = np.nonzero(keep)[0]
     bad = [i for i in ids if int(model.geom_type[i]) not in _SUPPORTED]
@@ -239,6 +243,19 @@ def _local_normal(gtype, p, size):
     return n / jnp.maximum(jnp.linalg.norm(n), _MIN)
 
 
+def _rotate_rays(dirs: jax.Array, mat: jax.Array) -> jax.Array:
+    """(R, 3) world directions -> (R, G, 3) in each geom's frame: R_g^T d.
+
+    Written as broadcasted multiply-adds rather than an einsum so that XLA fuses it into the
+    intersection and the min-reduction over geoms instead of materialising (R, G, 3) on the GPU.
+    """
+    return (
+        dirs[:, None, 0, None] * mat[None, :, 0, :]
+        + dirs[:, None, 1, None] * mat[None, :, 1, :]
+        + dirs[:, None, 2, None] * mat[None, :, 2, :]
+    )
+
+
 class Renderer:
     """Ray-cast renderer for a fixed set of cameras of one compiled model.
 
@@ -275,11 +292,7 @@ class Renderer:
             sel = ids[model.geom_type[ids] == gtype]
             if len(sel):
                 self._groups.append((gtype, sel, jnp.asarray(model.geom_size[sel], jnp.float32)))
-        rgba = np.where(
-            (model.geom_matid >= 0)[:, None],
-            model.mat_rgba[np.maximum(model.geom_matid, 0)],
-            model.geom_rgba,
-        )
+        rgba = geom_rgba(model)
         self._rgb = jnp.asarray(rgba[:, :3], jnp.float32)
         self._type = jnp.asarray(model.geom_type, jnp.int32)
         self._size = jnp.asarray(model.geom_size, jnp.float32)
@@ -297,10 +310,12 @@ class Renderer:
             pos = d.geom_xpos[sel]  # (G, 3)
             mat = d.geom_xmat[sel].reshape(-1, 3, 3)  # (G, 3, 3), local -> world
             o_loc = jnp.einsum("gkj,gk->gj", mat, origin[None] - pos)  # (G, 3)
-            d_loc = jnp.einsum("gkj,rk->rgj", mat, dirs)  # (R, G, 3)
+            d_loc = _rotate_rays(dirs, mat)  # (R, G, 3)
             t = _HIT[gtype](o_loc[None], d_loc, size[None])  # (R, G)
+            # min and argmin as two reductions of the same fused producer: (R, G) never
+            # needs to exist in memory.
+            tk = jnp.min(t, axis=1)
             k = jnp.argmin(t, axis=1)
-            tk = jnp.take_along_axis(t, k[:, None], axis=1)[:, 0]
             closer = tk < best_t
             best_t = jnp.where(closer, tk, best_t)
             best_g = jnp.where(closer, jnp.asarray(sel)[k], best_g)

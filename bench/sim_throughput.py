@@ -1,0 +1,225 @@
+"""Control steps/s of the box scene, with and without two 84x84 cameras, on one accelerator.
+
+Prints one JSON line per measurement (and appends it to --out when given):
+  {"bench": "sim", "batch": 4096, "substeps": 25, "timestep": 0.002, "render": false,
+   "steps_per_s": ..., "compile_s": ..., "peak_mem_gb": ..., "device": "NVIDIA H100 ..."}
+plus "render" lines (environment-frames/s of the renderer alone) and, with --validate,
+"fidelity" lines comparing a cheaper physics setting with the robosuite default.
+
+Example:
+  python bench/sim_throughput.py --batch 1024 4096 16384 --render both --out docs/bench.jsonl
+"""
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from rgen_jax import geometry  # noqa: E402
+from rgen_jax.sim import EnvConfig, VmapEnv, controller as ctl  # noqa: E402
+from rgen_jax.sim.env import Env  # noqa: E402
+from tasks.common import box_scene  # noqa: E402
+
+_CAMERAS = ("agentview", "robot0_eye_in_hand")
+
+
+def _device_name() -> str:
+    d = jax.devices()[0]
+    return getattr(d, "device_kind", d.platform)
+
+
+def _peak_gb() -> float | None:
+    stats = jax.devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else peak / 2**30
+
+
+def _emit(record: dict, out: str | None) -> None:
+    record = {**record, "device": _device_name(), "date": datetime.date.today().isoformat()}
+    line = json.dumps(record)
+    print(line, flush=True)
+    if out:
+        with open(out, "a") as f:
+            f.write(line + "\n")
+
+
+def _make_env(substeps: int, timestep: float, iterations: int | None, render: bool) -> Env:
+    cfg = EnvConfig(
+        n_substeps=substeps,
+        timestep=timestep,
+        solver_iterations=iterations,
+        cameras=_CAMERAS if render else (),
+        horizon=10**9,
+    )
+    return Env(box_scene(), cfg, objects=("box",))
+
+
+def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out):
+    env = _make_env(substeps, timestep, iterations, render)
+    venv = VmapEnv(env, batch)
+
+    def rollout(state, rng):
+        def body(s, key):
+            a = jax.random.uniform(key, (batch, 7), minval=-1.0, maxval=1.0)
+            return venv.step(s, a), None
+
+        state, _ = jax.lax.scan(body, state, jax.random.split(rng, unroll))
+        return state
+
+    state = jax.jit(venv.reset)(jax.random.PRNGKey(0))
+    jax.block_until_ready(state)
+    t0 = time.perf_counter()
+    fn = jax.jit(rollout, donate_argnums=0).lower(state, jax.random.PRNGKey(1)).compile()
+    compile_s = time.perf_counter() - t0
+    state = fn(state, jax.random.PRNGKey(1))  # warm-up
+    jax.block_until_ready(state)
+    t0 = time.perf_counter()
+    for i in range(calls):
+        state = fn(state, jax.random.PRNGKey(2 + i))
+    jax.block_until_ready(state)
+    wall = time.perf_counter() - t0
+    unstable = int(np.asarray(state.info["unstable"]).sum())
+    _emit(
+        {
+            "bench": "sim",
+            "batch": batch,
+            "substeps": substeps,
+            "timestep": env.mj_model.opt.timestep,
+            "solver_iterations": int(env.mj_model.opt.iterations),
+            "render": render,
+            "steps_per_s": batch * unroll * calls / wall,
+            "compile_s": compile_s,
+            "peak_mem_gb": _peak_gb(),
+            "unstable_envs": unstable,
+        },
+        out,
+    )
+
+
+def bench_render(batch, calls, out):
+    env = _make_env(25, 0.002, None, render=True)
+    state = jax.jit(VmapEnv(env, batch).reset)(jax.random.PRNGKey(0))
+    render = jax.jit(jax.vmap(env.renderer.render))
+    t0 = time.perf_counter()
+    fn = render.lower(state.data).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(fn(state.data))
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        images = fn(state.data)
+    jax.block_until_ready(images)
+    wall = time.perf_counter() - t0
+    _emit(
+        {
+            "bench": "render",
+            "batch": batch,
+            "cameras": len(_CAMERAS),
+            "size": 84,
+            "env_frames_per_s": batch * len(_CAMERAS) * calls / wall,
+            "compile_s": compile_s,
+            "peak_mem_gb": _peak_gb(),
+        },
+        out,
+    )
+
+
+def validate(batch, substeps, timestep, iterations, out):
+    """Tracking and resting-contact fidelity of a setting, same targets as the default setting."""
+    env = _make_env(substeps, timestep, iterations, render=False)
+    cfg = env.config.controller
+    idx = env.robot
+
+    @jax.jit
+    @jax.vmap
+    def track(rng):
+        rng_reset, rng_pos, rng_rot = jax.random.split(rng, 3)
+        state = env.reset(rng_reset)
+        d = state.data
+        pos0 = d.site_xpos[idx.eef_site]
+        rot0 = d.site_xmat[idx.eef_site].reshape(3, 3)
+        target_pos = pos0 + jax.random.uniform(rng_pos, (3,), minval=-0.03, maxval=0.03)
+        drot = jax.random.uniform(rng_rot, (3,), minval=-0.1, maxval=0.1)
+        target_rot = geometry.axis_angle_to_mat(drot) @ rot0
+        box_z0 = state.info["object_pos"][0, 2]
+
+        def body(s, _):
+            pos = s.data.site_xpos[idx.eef_site]
+            rot = s.data.site_xmat[idx.eef_site].reshape(3, 3)
+            arm = ctl.target_pose_to_action(cfg, pos, rot, target_pos, target_rot)
+            s = env.step(s, jnp.concatenate([arm, jnp.array([-1.0])]))
+            return s, None
+
+        s, _ = jax.lax.scan(body, state, None, length=15)
+        pos = s.data.site_xpos[idx.eef_site]
+        rot = s.data.site_xmat[idx.eef_site].reshape(3, 3)
+        return (
+            jnp.linalg.norm(pos - target_pos),
+            geometry.rotation_angle(rot, target_rot),
+            jnp.abs(s.info["object_pos"][0, 2] - box_z0),
+            s.info["unstable"],
+        )
+
+    pos_err, rot_err, box_dz, unstable = jax.device_get(track(jax.random.split(
+        jax.random.PRNGKey(0), batch)))
+    _emit(
+        {
+            "bench": "fidelity",
+            "batch": batch,
+            "substeps": substeps,
+            "timestep": env.mj_model.opt.timestep,
+            "solver_iterations": int(env.mj_model.opt.iterations),
+            "pos_err_mm_mean": float(np.mean(pos_err) * 1e3),
+            "pos_err_mm_p95": float(np.percentile(pos_err, 95) * 1e3),
+            "rot_err_deg_mean": float(np.rad2deg(np.mean(rot_err))),
+            "rot_err_deg_p95": float(np.rad2deg(np.percentile(rot_err, 95))),
+            "box_dz_mm_max": float(np.max(box_dz) * 1e3),
+            "unstable": int(np.sum(unstable)),
+        },
+        out,
+    )
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--batch", type=int, nargs="+", default=[1024, 4096, 16384])
+    p.add_argument("--render", choices=["off", "on", "both"], default="both")
+    p.add_argument("--substeps", type=int, default=25)
+    p.add_argument("--timestep", type=float, default=0.002)
+    p.add_argument("--iterations", type=int, default=None, help="solver iterations (MJCF: 4)")
+    p.add_argument("--unroll", type=int, default=20, help="control steps per jitted call")
+    p.add_argument("--calls", type=int, default=3)
+    p.add_argument("--render-only", action="store_true", help="time the renderer alone")
+    p.add_argument("--validate", action="store_true", help="tracking/contact fidelity only")
+    p.add_argument("--out", default=None, help="append JSON lines to this file")
+    args = p.parse_args(argv)
+    if args.substeps < 1 or args.timestep <= 0 or min(args.batch) < 1:
+        p.error("substeps, timestep and batch must be positive")
+    jax.config.update("jax_default_matmul_precision", "highest")
+    for batch in args.batch:
+        if args.validate:
+            validate(batch, args.substeps, args.timestep, args.iterations, args.out)
+            continue
+        if args.render_only:
+            bench_render(batch, args.calls, args.out)
+            continue
+        modes = {"off": [False], "on": [True], "both": [False, True]}[args.render]
+        for render in modes:
+            try:
+                bench_sim(batch, args.substeps, args.timestep, args.iterations, render,
+                          args.unroll, args.calls, args.out)
+            except Exception as err:  # report OOM and carry on with the next size
+                _emit({"bench": "sim", "batch": batch, "render": render,
+                       "error": f"{type(err).__name__}: {str(err)[:300]}"}, args.out)
+
+
+if __name__ == "__main__":
+    main()
