@@ -11,7 +11,6 @@ Example:
 """
 
 import argparse
-import dataclasses
 import datetime
 import json
 import os
@@ -25,7 +24,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from rgen_jax import geometry  # noqa: E402
-from rgen_jax.sim import EnvConfig, VmapEnv, controller as ctl  # noqa: E402
+from rgen_jax.sim import EnvConfig, VmapEnv  # noqa: E402
+from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.env import Env  # noqa: E402
 from tasks.common import box_scene  # noqa: E402
 
@@ -168,8 +168,9 @@ def validate(batch, substeps, timestep, iterations, out):
             s.info["unstable"],
         )
 
-    pos_err, rot_err, box_dz, unstable = jax.device_get(track(jax.random.split(
-        jax.random.PRNGKey(0), batch)))
+    pos_err, rot_err, box_dz, unstable = jax.device_get(
+        track(jax.random.split(jax.random.PRNGKey(0), batch))
+    )
     _emit(
         {
             "bench": "fidelity",
@@ -214,11 +215,26 @@ def main(argv=None):
         modes = {"off": [False], "on": [True], "both": [False, True]}[args.render]
         for render in modes:
             try:
-                bench_sim(batch, args.substeps, args.timestep, args.iterations, render,
-                          args.unroll, args.calls, args.out)
+                bench_sim(
+                    batch,
+                    args.substeps,
+                    args.timestep,
+                    args.iterations,
+                    render,
+                    args.unroll,
+                    args.calls,
+                    args.out,
+                )
             except Exception as err:  # report OOM and carry on with the next size
-                _emit({"bench": "sim", "batch": batch, "render": render,
-                       "error": f"{type(err).__name__}: {str(err)[:300]}"}, args.out)
+                _emit(
+                    {
+                        "bench": "sim",
+                        "batch": batch,
+                        "render": render,
+                        "error": f"{type(err).__name__}: {str(err)[:300]}",
+                    },
+                    args.out,
+                )
 
 
 if __name__ == "__main__":

@@ -25,8 +25,13 @@ from tasks.common import box_scene  # noqa: E402
 
 def run(batch, steps, substeps, timestep, iterations, out):
     model = box_scene()
-    cfg = EnvConfig(n_substeps=substeps, timestep=timestep, solver_iterations=iterations,
-                    cameras=(), horizon=10**9)
+    cfg = EnvConfig(
+        n_substeps=substeps,
+        timestep=timestep,
+        solver_iterations=iterations,
+        cameras=(),
+        horizon=10**9,
+    )
     env = Env(model, cfg, objects=("box",))
     venv = VmapEnv(env, batch)
 

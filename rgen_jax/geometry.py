@@ -12,103 +12,103 @@ _EPS = 1e-9
 
 
 def wxyz_to_xyzw(quat: jax.Array) -> jax.Array:
-  """(w, x, y, z) -> (x, y, z, w)."""
-  return jnp.concatenate([quat[..., 1:], quat[..., :1]], axis=-1)
+    """(w, x, y, z) -> (x, y, z, w)."""
+    return jnp.concatenate([quat[..., 1:], quat[..., :1]], axis=-1)
 
 
 def xyzw_to_wxyz(quat: jax.Array) -> jax.Array:
-  """(x, y, z, w) -> (w, x, y, z)."""
-  return jnp.concatenate([quat[..., 3:], quat[..., :3]], axis=-1)
+    """(x, y, z, w) -> (w, x, y, z)."""
+    return jnp.concatenate([quat[..., 3:], quat[..., :3]], axis=-1)
 
 
 def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
-  """Hamilton product a * b of (w, x, y, z) quaternions."""
-  aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-  bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-  return jnp.stack(
-      [
-          aw * bw - ax * bx - ay * by - az * bz,
-          aw * bx + ax * bw + ay * bz - az * by,
-          aw * by - ax * bz + ay * bw + az * bx,
-          aw * bz + ax * by - ay * bx + az * bw,
-      ],
-      axis=-1,
-  )
+    """Hamilton product a * b of (w, x, y, z) quaternions."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return jnp.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def quat_conj(quat: jax.Array) -> jax.Array:
-  """Conjugate (the inverse of a unit quaternion)."""
-  return quat * jnp.array([1.0, -1.0, -1.0, -1.0])
+    """Conjugate (the inverse of a unit quaternion)."""
+    return quat * jnp.array([1.0, -1.0, -1.0, -1.0])
 
 
 def quat_to_mat(quat: jax.Array) -> jax.Array:
-  """Unit (w, x, y, z) quaternion -> 3x3 rotation matrix."""
-  w, x, y, z = quat[0], quat[1], quat[2], quat[3]
-  return jnp.array(
-      [
-          [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-          [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-          [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-      ]
-  )
+    """Unit (w, x, y, z) quaternion -> 3x3 rotation matrix."""
+    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    return jnp.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def mat_to_quat(mat: jax.Array) -> jax.Array:
-  """3x3 rotation matrix -> unit (w, x, y, z) quaternion with w >= 0.
+    """3x3 rotation matrix -> unit (w, x, y, z) quaternion with w >= 0.
 
-  Branch-free Shepperd: all four candidate solutions are computed and the numerically largest
-  pivot is selected, so the result is accurate and differentiable almost everywhere.
-  """
-  m = mat
-  t = jnp.array(
-      [
-          1 + m[0, 0] + m[1, 1] + m[2, 2],
-          1 + m[0, 0] - m[1, 1] - m[2, 2],
-          1 - m[0, 0] + m[1, 1] - m[2, 2],
-          1 - m[0, 0] - m[1, 1] + m[2, 2],
-      ]
-  )
-  cands = jnp.array(
-      [
-          [t[0], m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]],
-          [m[2, 1] - m[1, 2], t[1], m[1, 0] + m[0, 1], m[0, 2] + m[2, 0]],
-          [m[0, 2] - m[2, 0], m[1, 0] + m[0, 1], t[2], m[2, 1] + m[1, 2]],
-          [m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[2, 1] + m[1, 2], t[3]],
-      ]
-  )
-  i = jnp.argmax(t)
-  q = cands[i] / (2.0 * jnp.sqrt(jnp.maximum(t[i], _EPS)))
-  return q * jnp.where(q[0] < 0, -1.0, 1.0)
+    Branch-free Shepperd: all four candidate solutions are computed and the numerically largest
+    pivot is selected, so the result is accurate and differentiable almost everywhere.
+    """
+    m = mat
+    t = jnp.array(
+        [
+            1 + m[0, 0] + m[1, 1] + m[2, 2],
+            1 + m[0, 0] - m[1, 1] - m[2, 2],
+            1 - m[0, 0] + m[1, 1] - m[2, 2],
+            1 - m[0, 0] - m[1, 1] + m[2, 2],
+        ]
+    )
+    cands = jnp.array(
+        [
+            [t[0], m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]],
+            [m[2, 1] - m[1, 2], t[1], m[1, 0] + m[0, 1], m[0, 2] + m[2, 0]],
+            [m[0, 2] - m[2, 0], m[1, 0] + m[0, 1], t[2], m[2, 1] + m[1, 2]],
+            [m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[2, 1] + m[1, 2], t[3]],
+        ]
+    )
+    i = jnp.argmax(t)
+    q = cands[i] / (2.0 * jnp.sqrt(jnp.maximum(t[i], _EPS)))
+    return q * jnp.where(q[0] < 0, -1.0, 1.0)
 
 
 def axis_angle_to_mat(rotvec: jax.Array) -> jax.Array:
-  """Rotation vector (axis * angle, radians) -> 3x3 matrix by Rodrigues' formula."""
-  angle = jnp.linalg.norm(rotvec)
-  safe = jnp.maximum(angle, _EPS)
-  k = rotvec / safe
-  kx = jnp.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-  rot = jnp.eye(3) + jnp.sin(angle) * kx + (1 - jnp.cos(angle)) * (kx @ kx)
-  return jnp.where(angle < 1e-12, jnp.eye(3), rot)
+    """Rotation vector (axis * angle, radians) -> 3x3 matrix by Rodrigues' formula."""
+    angle = jnp.linalg.norm(rotvec)
+    safe = jnp.maximum(angle, _EPS)
+    k = rotvec / safe
+    kx = jnp.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    rot = jnp.eye(3) + jnp.sin(angle) * kx + (1 - jnp.cos(angle)) * (kx @ kx)
+    return jnp.where(angle < 1e-12, jnp.eye(3), rot)
 
 
 def mat_to_axis_angle(mat: jax.Array) -> jax.Array:
-  """3x3 rotation matrix -> rotation vector (axis * angle), angle in [0, pi]."""
-  quat = mat_to_quat(mat)
-  vec = quat[1:]
-  sin_half = jnp.linalg.norm(vec)
-  angle = 2.0 * jnp.arctan2(sin_half, quat[0])
-  return jnp.where(sin_half < 1e-12, 2.0 * vec, vec / jnp.maximum(sin_half, _EPS) * angle)
+    """3x3 rotation matrix -> rotation vector (axis * angle), angle in [0, pi]."""
+    quat = mat_to_quat(mat)
+    vec = quat[1:]
+    sin_half = jnp.linalg.norm(vec)
+    angle = 2.0 * jnp.arctan2(sin_half, quat[0])
+    return jnp.where(sin_half < 1e-12, 2.0 * vec, vec / jnp.maximum(sin_half, _EPS) * angle)
 
 
 def orientation_error(rot_desired: jax.Array, rot_current: jax.Array) -> jax.Array:
-  """robosuite's `orientation_error`: 0.5 * sum_i (r_current_i x r_desired_i) over the columns.
+    """robosuite's `orientation_error`: 0.5 * sum_i (r_current_i x r_desired_i) over the columns.
 
-  Equals the rotation vector of R_desired R_current^T for small errors (world frame).
-  """
-  return 0.5 * jnp.sum(jnp.cross(rot_current.T, rot_desired.T), axis=0)
+    Equals the rotation vector of R_desired R_current^T for small errors (world frame).
+    """
+    return 0.5 * jnp.sum(jnp.cross(rot_current.T, rot_desired.T), axis=0)
 
 
 def rotation_angle(rot_a: jax.Array, rot_b: jax.Array) -> jax.Array:
-  """Geodesic angle (radians) between two rotation matrices."""
-  cos = (jnp.trace(rot_a.T @ rot_b) - 1.0) / 2.0
-  return jnp.arccos(jnp.clip(cos, -1.0, 1.0))
+    """Geodesic angle (radians) between two rotation matrices."""
+    cos = (jnp.trace(rot_a.T @ rot_b) - 1.0) / 2.0
+    return jnp.arccos(jnp.clip(cos, -1.0, 1.0))

@@ -11,6 +11,9 @@ import pathlib  # noqa: E402
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from rgen_jax.sim import Env, EnvConfig  # noqa: E402
+from tasks.common import box_scene  # noqa: E402
+
 _CACHE = pathlib.Path(
     os.environ.get("RGEN_JAX_TEST_CACHE", pathlib.Path(__file__).parent.parent / ".jax_cache")
 )
@@ -21,16 +24,12 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 @pytest.fixture(scope="session")
 def box_model():
-    from tasks.common import box_scene
-
     return box_scene()
 
 
 @pytest.fixture(scope="session")
 def env(box_model):
     """The box scene without cameras (physics tests)."""
-    from rgen_jax.sim import Env, EnvConfig
-
     return Env(box_model, EnvConfig(cameras=(), horizon=1000), objects=("box",))
 
 

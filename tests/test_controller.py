@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from rgen_jax import geometry
@@ -22,7 +23,9 @@ _STARTS = np.array(
 # A few cm and up to ~9 degrees, the scale of one MimicGen segment step-to-step target change.
 # (robosuite's OSC is a critically damped kp=150 spring re-goaled every 50 ms: a full 5 cm action
 # moves the hand only ~6 mm in the first step, so large jumps take longer than 15 steps.)
-_DPOS = np.array([[0.03, 0.0, 0.0], [0.0, -0.02, 0.02], [-0.02, 0.015, -0.015], [0.01, 0.01, 0.025]])
+_DPOS = np.array(
+    [[0.03, 0.0, 0.0], [0.0, -0.02, 0.02], [-0.02, 0.015, -0.015], [0.01, 0.01, 0.025]]
+)
 _DROT = np.array([[0.0, 0.0, 0.15], [0.12, 0.0, 0.0], [0.0, -0.1, 0.1], [0.08, 0.08, -0.08]])
 
 
@@ -39,6 +42,7 @@ def _eef(env, state):
     return d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
 
 
+@pytest.mark.slow
 def test_osc_reaches_commanded_delta_poses(env):
     """Delta poses are reached within 5 mm and 3 degrees within 15 control steps."""
     cfg = env.config.controller
@@ -64,8 +68,12 @@ def test_osc_reaches_commanded_delta_poses(env):
 
     rngs = jax.random.split(jax.random.PRNGKey(0), len(_STARTS))
     pos_err, rot_err = jax.device_get(
-        track(rngs, jnp.asarray(_STARTS), jnp.asarray(_DPOS, jnp.float32),
-              jnp.asarray(_DROT, jnp.float32))
+        track(
+            rngs,
+            jnp.asarray(_STARTS),
+            jnp.asarray(_DPOS, jnp.float32),
+            jnp.asarray(_DROT, jnp.float32),
+        )
     )
     # Each start actually had to move: after one step most of the command is still ahead.
     assert np.all(pos_err[:, 0] > 0.01)
@@ -74,6 +82,7 @@ def test_osc_reaches_commanded_delta_poses(env):
     assert reached.any(axis=1).all(), (pos_err, np.rad2deg(rot_err))
 
 
+@pytest.mark.slow
 def test_joint_mode_reaches_targets_and_gripper_ramps(env):
     @jax.jit
     def run(rng):

@@ -2,10 +2,12 @@
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
 from rgen_jax.sim import AutoResetEnv, Env, EnvConfig, VmapEnv
+from tasks.common import ASSETS
 
 _B = 4
 
@@ -35,7 +37,9 @@ def test_observation_keys_shapes_and_privileged_info(env, jit_reset):
     box_pos = state.info["object_pos"][0]
     np.testing.assert_allclose(state.obs["object"][:3], box_pos)
     # Quaternions in observations are x-y-z-w; info keeps w-x-y-z.
-    np.testing.assert_allclose(state.obs["object"][3:7], np.asarray(state.info["object_quat"][0])[[1, 2, 3, 0]])
+    np.testing.assert_allclose(
+        state.obs["object"][3:7], np.asarray(state.info["object_quat"][0])[[1, 2, 3, 0]]
+    )
     # Box relative to the eef, in the eef frame: its norm is the world distance.
     dist = np.linalg.norm(np.asarray(box_pos - state.obs["robot0_eef_pos"]))
     assert np.linalg.norm(state.obs["object"][7:10]) == pytest.approx(dist, rel=1e-5)
@@ -44,6 +48,7 @@ def test_observation_keys_shapes_and_privileged_info(env, jit_reset):
     assert not bool(state.done)
 
 
+@pytest.mark.slow
 def test_batched_step_equals_one_by_one_and_is_deterministic(env, jit_reset, jit_step, batched):
     venv, vreset, vstep = batched
     rng = jax.random.PRNGKey(7)
@@ -58,12 +63,13 @@ def test_batched_step_equals_one_by_one_and_is_deterministic(env, jit_reset, jit
             state_b.obs["robot0_eef_pos"][i], single.obs["robot0_eef_pos"], atol=1e-5
         )
     again = vstep(vreset(rng), actions)
-    for a, b in zip(jax.tree.leaves(state_b), jax.tree.leaves(again)):
+    for a, b in zip(jax.tree.leaves(state_b), jax.tree.leaves(again), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     other = vreset(jax.random.PRNGKey(8))
     assert not np.allclose(other.data.qpos, vreset(rng).data.qpos)
 
 
+@pytest.mark.slow
 def test_random_actions_for_100_steps_stay_finite(env, batched):
     venv, vreset, _ = batched
 
@@ -84,6 +90,7 @@ def test_random_actions_for_100_steps_stay_finite(env, batched):
     assert np.ptp(np.asarray(eef), axis=0).max() > 0.05
 
 
+@pytest.mark.slow
 def test_auto_reset_resets_exactly_the_finished_envs(env, batched):
     venv, vreset, vstep = batched
     auto = AutoResetEnv(env, _B)
@@ -117,11 +124,7 @@ def test_bad_input_gives_clear_errors(box_model, env):
         Env(box_model, EnvConfig(cameras=(), n_substeps=0))
     with pytest.raises(ValueError, match="no camera"):
         Env(box_model, EnvConfig(cameras=("eye",)))
-    import mujoco
-
-    arena = mujoco.MjModel.from_xml_path(
-        str(__import__("tasks.common", fromlist=["ASSETS"]).ASSETS / "arena.xml")
-    )
+    arena = mujoco.MjModel.from_xml_path(str(ASSETS / "arena.xml"))
     with pytest.raises(ValueError, match="Panda"):
         Env(arena, EnvConfig(cameras=()))
     # Shape and mode errors surface at trace time (eval_shape runs no physics).

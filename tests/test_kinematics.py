@@ -97,7 +97,7 @@ def test_axis_angle_and_orientation_error_hand_computed():
         np.asarray(geometry.mat_to_axis_angle(jnp.asarray(rot))), [0, 0, np.pi / 2], atol=1e-5
     )
     np.testing.assert_allclose(np.asarray(geometry.axis_angle_to_mat(jnp.zeros(3))), np.eye(3))
-    # robosuite orientation_error of a small rotation is its rotation vector (sin for finite angles):
+    # robosuite orientation_error is the rotation vector for small angles (sin for finite ones):
     # for 0.1 rad about x the columns give 0.5 * (0 + 2 sin 0.1) = sin(0.1) about x.
     small = geometry.axis_angle_to_mat(jnp.array([0.1, 0.0, 0.0]))
     err = np.asarray(geometry.orientation_error(small, jnp.eye(3)))

@@ -1,5 +1,6 @@
 """Ray-cast cameras against C `mujoco.mj_ray`, on every primitive type and on the Panda scene."""
 
+import imageio.v3 as iio
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -19,7 +20,9 @@ _PRIMITIVES = """
     <body pos="0.3 0.2 0.3" euler="0.3 0.5 0.1"><geom type="box" size="0.1 0.05 0.08"/></body>
     <body pos="-0.3 0.25 0.3" euler="1.0 0.2 0.4"><geom type="capsule" size="0.05 0.12"/></body>
     <body pos="0.3 -0.3 0.25" euler="0.4 1.1 0.2"><geom type="cylinder" size="0.07 0.1"/></body>
-    <body pos="-0.25 -0.3 0.3" euler="0.2 0.3 0.9"><geom type="ellipsoid" size="0.12 0.06 0.09"/></body>
+    <body pos="-0.25 -0.3 0.3" euler="0.2 0.3 0.9">
+      <geom type="ellipsoid" size="0.12 0.06 0.09"/>
+    </body>
     <body pos="0.0 0.0 0.2"><geom type="sphere" size="0.08" material="m"/></body>
     <body pos="0.0 0.4 0.5"><geom type="box" size="0.05 0.05 0.05" group="4"/></body>
     <camera name="top" pos="0 -1.2 1.4" xyaxes="1 0 0 0 0.76 0.65" fovy="60"/>
@@ -64,7 +67,9 @@ def _check_parity(model, cam, geomgroup, qpos=None, n_pixels=None, seed=0):
     same = ours_id == gid
     assert same.mean() >= 0.99, f"{(~same).sum()} of {len(pix)} pixels hit another geom"
     hit = same & (gid >= 0)
-    np.testing.assert_allclose(ours_depth[hit], dist[hit] * -rays[pix][hit, 2], atol=2e-4, rtol=1e-4)
+    np.testing.assert_allclose(
+        ours_depth[hit], dist[hit] * -rays[pix][hit, 2], atol=2e-4, rtol=1e-4
+    )
     assert np.all(ours_depth[gid < 0] == 0)
     del mx
     return image, gid
@@ -75,9 +80,17 @@ def test_every_primitive_type_matches_mj_ray():
     image, gid = _check_parity(model, "top", (0, 1, 2))
     seen = set(np.unique(gid)) - {-1}
     types = {int(model.geom_type[g]) for g in seen}
-    assert types == {int(t) for t in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX,
-                                      mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER,
-                                      mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_SPHERE)}
+    assert types == {
+        int(t)
+        for t in (
+            mujoco.mjtGeom.mjGEOM_PLANE,
+            mujoco.mjtGeom.mjGEOM_BOX,
+            mujoco.mjtGeom.mjGEOM_CAPSULE,
+            mujoco.mjtGeom.mjGEOM_CYLINDER,
+            mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+        )
+    }
     # The transparent sphere and the group-4 box are never drawn.
     assert model.geom("ghost").id not in seen
     assert image.rgb.dtype == jnp.uint8 and image.rgb.shape == (32, 40, 3)
@@ -103,8 +116,6 @@ def test_renderer_rejects_bad_input(box_model):
 
 
 def test_save_png_round_trip(tmp_path):
-    import imageio.v3 as iio
-
     rgb = (np.arange(84 * 84 * 3) % 256).astype(np.uint8).reshape(84, 84, 3)
     path = render.save_png(tmp_path / "sub" / "x.png", rgb)
     np.testing.assert_array_equal(iio.imread(path), rgb)

@@ -126,8 +126,10 @@ class Env:
             raise ValueError(f"n_substeps must be >= 1, got {cfg.n_substeps}")
         self.mj_model = _apply_config(model, cfg)
         m = self.mj_model
-        if m.opt.integrator not in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-                                    mujoco.mjtIntegrator.mjINT_EULER):
+        if m.opt.integrator not in (
+            mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+            mujoco.mjtIntegrator.mjINT_EULER,
+        ):
             raise ValueError("the scene's integrator must be implicitfast or Euler")
         self.mjx_model = mjx.put_model(m, impl="jax")
         self.robot = ctl.RobotIndex.from_model(m)
@@ -141,9 +143,7 @@ class Env:
         self.object_bodies = np.array(body_ids, dtype=np.int32)
         self._sample_objects = sample_objects
         self._success = success
-        self.renderer = (
-            render_lib.Renderer(m, cfg.cameras, cfg.render) if cfg.cameras else None
-        )
+        self.renderer = render_lib.Renderer(m, cfg.cameras, cfg.render) if cfg.cameras else None
         self._data0 = mjx.make_data(m, impl="jax")
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
         self._init_arm = jnp.asarray(ctl.INIT_QPOS, jnp.float32)
@@ -208,8 +208,9 @@ class Env:
             torques_fn = ctl.osc_torques
         elif mode == JOINT:
             if action.shape != (8,):
-                raise ValueError(f"joint actions are (8,) (7 joint targets + gripper), got "
-                                 f"{action.shape}")
+                raise ValueError(
+                    f"joint actions are (8,) (7 joint targets + gripper), got {action.shape}"
+                )
             cs = cs.replace(joint_goal=action[:7])
             torques_fn = ctl.joint_torques
         else:

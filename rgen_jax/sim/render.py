@@ -25,6 +25,7 @@ from mujoco import mjx
 _INF = 1e10
 _MIN = 1e-12
 
+
 class _G:
     """Geom type ids as plain ints (pybind enums do not compare equal to numpy ints)."""
 
@@ -230,13 +231,21 @@ def _local_normal(gtype, p, size):
     n_ellipsoid = p / (size * size)
     on_cap = jnp.abs(p[2]) > h - 1e-6 * (1.0 + h)
     side = jnp.array([p[0], p[1], 0.0])
-    n_cylinder = jnp.where(on_cap & (p[0] ** 2 + p[1] ** 2 < (r * 0.999) ** 2),
-                           jnp.array([0.0, 0.0, jnp.sign(p[2])]), side)
+    n_cylinder = jnp.where(
+        on_cap & (p[0] ** 2 + p[1] ** 2 < (r * 0.999) ** 2),
+        jnp.array([0.0, 0.0, jnp.sign(p[2])]),
+        side,
+    )
     axis = jnp.argmax(jnp.abs(p) / jnp.maximum(size, _MIN))
     n_box = jax.nn.one_hot(axis, 3) * jnp.sign(p[axis])
     n = jnp.select(
-        [gtype == _G.mjGEOM_PLANE, gtype == _G.mjGEOM_SPHERE, gtype == _G.mjGEOM_CAPSULE,
-         gtype == _G.mjGEOM_ELLIPSOID, gtype == _G.mjGEOM_CYLINDER],
+        [
+            gtype == _G.mjGEOM_PLANE,
+            gtype == _G.mjGEOM_SPHERE,
+            gtype == _G.mjGEOM_CAPSULE,
+            gtype == _G.mjGEOM_ELLIPSOID,
+            gtype == _G.mjGEOM_CYLINDER,
+        ],
         [n_plane, n_sphere, n_capsule, n_ellipsoid, n_cylinder],
         n_box,
     )
@@ -280,8 +289,9 @@ class Renderer:
                 raise ValueError(f"scene has no camera '{name}'; cameras: {known}")
             self.camera_ids.append(cid)
         self._rays = [
-            jnp.asarray(camera_rays(float(model.cam_fovy[c]), cfg.height, cfg.width),
-                        dtype=jnp.float32)
+            jnp.asarray(
+                camera_rays(float(model.cam_fovy[c]), cfg.height, cfg.width), dtype=jnp.float32
+            )
             for c in self.camera_ids
         ]
         ids = drawn_geoms(model, cfg.geomgroup)
@@ -343,7 +353,7 @@ class Renderer:
         """Images of every camera for one environment; `d` needs current geom and camera poses."""
         cfg = self.config
         out = {}
-        for name, cid, rays in zip(self.cameras, self.camera_ids, self._rays):
+        for name, cid, rays in zip(self.cameras, self.camera_ids, self._rays, strict=True):
             origin = d.cam_xpos[cid]
             rot = d.cam_xmat[cid].reshape(3, 3)
             dirs = rays @ rot.T

@@ -1,0 +1,44 @@
+"""Render a scene's reset from its cameras into PNGs (docs/images).
+
+python scripts/render_scene.py tasks/common/box_scene.xml --out docs/images --prefix box
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+import jax  # noqa: E402
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from rgen_jax.sim import Env, EnvConfig, RenderConfig, Renderer, save_png  # noqa: E402
+from tasks.common import load_model  # noqa: E402
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("scene", help="MJCF file that includes tasks/common/panda.xml")
+    p.add_argument("--out", default="docs/images")
+    p.add_argument("--prefix", default=None, help="file name prefix (default: scene name)")
+    p.add_argument(
+        "--cameras", nargs="+", default=["agentview", "robot0_eye_in_hand", "sideview", "frontview"]
+    )
+    p.add_argument("--size", type=int, nargs="+", default=[84, 256])
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    model = load_model(args.scene)
+    prefix = args.prefix or pathlib.Path(args.scene).stem
+    env = Env(model, EnvConfig(cameras=()))
+    data, _ = jax.jit(env.reset_physics)(jax.random.PRNGKey(args.seed))
+    for size in args.size:
+        renderer = Renderer(model, tuple(args.cameras), RenderConfig(height=size, width=size))
+        for name, image in jax.jit(renderer.render)(data).items():
+            path = save_png(pathlib.Path(args.out) / f"{prefix}_{name}_{size}.png", image.rgb)
+            print(path)
+
+
+if __name__ == "__main__":
+    main()
