@@ -2,7 +2,9 @@
 
 Prints one JSON line per measurement (and appends it to --out when given):
   {"bench": "sim", "batch": 4096, "substeps": 25, "timestep": 0.002, "render": false,
-   "steps_per_s": ..., "compile_s": ..., "peak_mem_gb": ..., "device": "NVIDIA H100 ..."}
+   "steps_per_s": ..., "compile_s": ..., "call_mem_gb": ..., "device": "NVIDIA H100 ..."}
+call_mem_gb is what one jitted call needs on the device (XLA's memory analysis: arguments,
+outputs, temporaries); process_peak_mem_gb is the allocator's peak so far in this process.
 plus "render" lines (environment-frames/s of the renderer alone) and, with --validate,
 "fidelity" lines comparing a cheaper physics setting with the robosuite default.
 
@@ -41,6 +43,16 @@ def _peak_gb() -> float | None:
     stats = jax.devices()[0].memory_stats() or {}
     peak = stats.get("peak_bytes_in_use")
     return None if peak is None else peak / 2**30
+
+
+def _compiled_gb(compiled) -> float | None:
+    """Device memory one call of a compiled function needs: arguments + outputs + temporaries."""
+    try:
+        m = compiled.memory_analysis()
+        total = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+        return (total - m.alias_size_in_bytes) / 2**30
+    except (AttributeError, NotImplementedError):
+        return None
 
 
 def _emit(record: dict, out: str | None) -> None:
@@ -98,7 +110,8 @@ def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out)
             "render": render,
             "steps_per_s": batch * unroll * calls / wall,
             "compile_s": compile_s,
-            "peak_mem_gb": _peak_gb(),
+            "call_mem_gb": _compiled_gb(fn),
+            "process_peak_mem_gb": _peak_gb(),
             "unstable_envs": unstable,
         },
         out,
@@ -126,7 +139,8 @@ def bench_render(batch, calls, out):
             "size": 84,
             "env_frames_per_s": batch * len(_CAMERAS) * calls / wall,
             "compile_s": compile_s,
-            "peak_mem_gb": _peak_gb(),
+            "call_mem_gb": _compiled_gb(fn),
+            "process_peak_mem_gb": _peak_gb(),
         },
         out,
     )
