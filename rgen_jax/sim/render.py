@@ -252,6 +252,23 @@ def _local_normal(gtype, p, size):
     return n / jnp.maximum(jnp.linalg.norm(n), _MIN)
 
 
+def _min_argmin(t: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Row-wise (min, argmin) of (R, G) in ONE variadic reduction (ties: lowest index).
+
+    A single pass lets XLA fuse the ray-geom intersection into the reduction, so (R, G) is never
+    written to memory; min and argmin as two reductions may each recompute or materialise it.
+    """
+    idx = jax.lax.broadcasted_iota(jnp.int32, t.shape, 1)
+
+    def pick(a, b):
+        (ta, ia), (tb, ib) = a, b
+        take_a = (ta < tb) | ((ta == tb) & (ia < ib))
+        return jnp.where(take_a, ta, tb), jnp.where(take_a, ia, ib)
+
+    init = (jnp.array(jnp.inf, t.dtype), jnp.array(t.shape[1], jnp.int32))
+    return jax.lax.reduce((t, idx), init, pick, (1,))
+
+
 def _rotate_rays(dirs: jax.Array, mat: jax.Array) -> jax.Array:
     """(R, 3) world directions -> (R, G, 3) in each geom's frame: R_g^T d.
 
@@ -322,10 +339,7 @@ class Renderer:
             o_loc = jnp.einsum("gkj,gk->gj", mat, origin[None] - pos)  # (G, 3)
             d_loc = _rotate_rays(dirs, mat)  # (R, G, 3)
             t = _HIT[gtype](o_loc[None], d_loc, size[None])  # (R, G)
-            # min and argmin as two reductions of the same fused producer: (R, G) never
-            # needs to exist in memory.
-            tk = jnp.min(t, axis=1)
-            k = jnp.argmin(t, axis=1)
+            tk, k = _min_argmin(t)
             closer = tk < best_t
             best_t = jnp.where(closer, tk, best_t)
             best_g = jnp.where(closer, jnp.asarray(sel)[k], best_g)
