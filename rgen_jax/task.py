@@ -1,0 +1,117 @@
+"""What a task is to the rest of rgen-jax: a scene, reset ranges, a success check and stages.
+
+`rgen_jax` never imports `tasks`; each task module subclasses `Task` and registers itself in the
+`tasks` registry. Everything a `Task` computes on simulator data is a pure JAX function of one
+environment (`mjx.Data`), so it runs inside `jit` and `vmap`.
+"""
+
+import abc
+import dataclasses
+import pathlib
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from rgen_jax.sim import contacts
+from rgen_jax.sim import placement as placement_lib
+from rgen_jax.sim.env import Env, EnvConfig
+
+PAD_GEOMS = ("finger1_pad_collision", "finger2_pad_collision")
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """One stage of the task (MimicGen subtask / HSP skill).
+
+    Attributes:
+      name: short label, e.g. "grasp_needle".
+      reference_object: the object whose frame the stage's segment is expressed in.
+      termination: `(data) -> bool` hand-crafted end of the stage (MimicGen's subtask signal);
+        None for the last stage, which ends with task success.
+      offset: (lo, hi) control steps added after the signal's first rising edge (MimicGen).
+    """
+
+    name: str
+    reference_object: str
+    termination: Callable[[mjx.Data], jax.Array] | None
+    offset: tuple[int, int] = (5, 10)
+
+
+class Task(abc.ABC):
+    """Base class: subclasses set the class attributes and implement the hooks.
+
+    Args:
+      variant: reset range, one of `variants` ("D0", "D1", "D2").
+      env_config: simulation settings; its horizon and cameras default to the task's.
+    """
+
+    name: str = ""
+    scene: pathlib.Path
+    objects: tuple[str, ...] = ()
+    horizon: int = 400
+    cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
+    variants: tuple[str, ...] = ("D0", "D1", "D2")
+
+    def __init__(self, variant: str = "D2", env_config: EnvConfig | None = None):
+        if variant not in self.variants:
+            raise ValueError(
+                f"{self.name}: unknown variant {variant!r}; choose from {self.variants}"
+            )
+        self.variant = variant
+        self.model = mujoco.MjModel.from_xml_path(str(self.scene))
+        self.env_config = env_config or EnvConfig(horizon=self.horizon, cameras=self.cameras)
+        self._pads = [contacts.geom_ids(self.model, (g,)) for g in PAD_GEOMS]
+        self.resolve(self.model)
+
+    # -- Hooks ------------------------------------------------------------------------------
+
+    @abc.abstractmethod
+    def resolve(self, model: mujoco.MjModel) -> None:
+        """Resolve MJCF names to integer ids (called once, at construction)."""
+
+    @abc.abstractmethod
+    def placements(self) -> tuple[placement_lib.Placement, ...]:
+        """The samplers of `objects`, in sampling order, for `self.variant`."""
+
+    @abc.abstractmethod
+    def success(self, d: mjx.Data) -> jax.Array:
+        """() bool task success."""
+
+    @abc.abstractmethod
+    def stages(self) -> tuple[Stage, ...]:
+        """The stages in execution order; the last one's termination is None (task success)."""
+
+    # -- Shared machinery -------------------------------------------------------------------
+
+    def free_joint_qpos(self, body: str) -> int:
+        """qpos address of the free joint of `body`."""
+        b = self.model.body(body)
+        if b.jntnum[0] != 1 or self.model.jnt_type[b.jntadr[0]] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"{self.name}: body '{body}' has no free joint")
+        return int(self.model.jnt_qposadr[b.jntadr[0]])
+
+    def sample_objects(self, rng: jax.Array, qpos: jax.Array) -> jax.Array:
+        """Write sampled object poses into `qpos` (the `Env.sample_objects` hook)."""
+        placed = placement_lib.sample_placements(rng, self.placements())
+        for i, body in enumerate(self.objects):
+            adr = self.free_joint_qpos(body)
+            qpos = qpos.at[adr : adr + 3].set(placed.pos[i])
+            qpos = qpos.at[adr + 3 : adr + 7].set(placed.quat[i])
+        return qpos
+
+    def grasped(self, d: mjx.Data, obj_geoms) -> jax.Array:
+        """robosuite `_check_grasp` of the Panda's two pads on `obj_geoms`."""
+        return contacts.grasped(d, self._pads[0], self._pads[1], jnp.asarray(obj_geoms))
+
+    def make_env(self) -> Env:
+        """The environment of this task and variant."""
+        return Env(
+            self.model,
+            self.env_config,
+            objects=self.objects,
+            sample_objects=self.sample_objects,
+            success=lambda m, d: self.success(d),
+        )
