@@ -1,6 +1,6 @@
 """Turn benchmark JSON lines into the Markdown tables of docs/benchmarks.md.
 
-  python bench/report.py docs/bench/*.jsonl
+python bench/report.py docs/bench/*.jsonl
 """
 
 import json
@@ -19,49 +19,63 @@ def main(paths):
     rows = [json.loads(line) for p in paths for line in open(p) if line.strip()]
     sim = [r for r in rows if r.get("bench") == "sim" and "error" not in r]
     if sim:
-        print("| card | date | batch | substeps x dt | solver it. | cameras | control steps/s "
-              "| compile s | call mem GB | unstable envs |")
+        print(
+            "| card | date | batch | substeps x dt | solver it. | cameras | control steps/s "
+            "| compile s | call mem GB | unstable envs |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|")
         for r in sim:
             cams = "2 x 84x84" if r["render"] else "none"
-            dt = f'{r["substeps"]} x {r["timestep"] * 1e3:g} ms'
-            print(f'| {r["device"]} | {r["date"]} | {r["batch"]} | {dt} | {r["solver_iterations"]} '
-                  f'| {cams} | {r["steps_per_s"]:,.0f} | {_fmt(r["compile_s"])} '
-                  f'| {_fmt(r.get("call_mem_gb", r.get("peak_mem_gb")), 2)} '
-                  f'| {r.get("unstable_envs", "-")} |')
+            dt = f"{r['substeps']} x {r['timestep'] * 1e3:g} ms"
+            print(
+                f"| {r['device']} | {r['date']} | {r['batch']} | {dt} | {r['solver_iterations']} "
+                f"| {cams} | {r['steps_per_s']:,.0f} | {_fmt(r['compile_s'])} "
+                f"| {_fmt(r.get('call_mem_gb', r.get('peak_mem_gb')), 2)} "
+                f"| {r.get('unstable_envs', '-')} |"
+            )
         print()
     ren = [r for r in rows if r.get("bench") == "render"]
     if ren:
         print("| card | date | batch | cameras | env-frames/s | compile s | call mem GB |")
         print("|---|---|---|---|---|---|---|")
         for r in ren:
-            print(f'| {r["device"]} | {r["date"]} | {r["batch"]} | {r["cameras"]} x {r["size"]}px '
-                  f'| {r["env_frames_per_s"]:,.0f} | {_fmt(r["compile_s"])} '
-                  f'| {_fmt(r.get("call_mem_gb"), 2)} |')
+            print(
+                f"| {r['device']} | {r['date']} | {r['batch']} | {r['cameras']} x {r['size']}px "
+                f"| {r['env_frames_per_s']:,.0f} | {_fmt(r['compile_s'])} "
+                f"| {_fmt(r.get('call_mem_gb'), 2)} |"
+            )
         print()
     fid = [r for r in rows if r.get("bench") == "fidelity"]
     if fid:
-        print("| card | date | batch | substeps x dt | pos err mm (mean / p95) "
-              "| rot err deg (mean / p95) | resting box drift mm (max) | unstable |")
+        print(
+            "| card | date | batch | substeps x dt | pos err mm (mean / p95) "
+            "| rot err deg (mean / p95) | resting box drift mm (max) | unstable |"
+        )
         print("|---|---|---|---|---|---|---|---|")
         for r in fid:
-            dt = f'{r["substeps"]} x {r["timestep"] * 1e3:g} ms'
-            print(f'| {r["device"]} | {r["date"]} | {r["batch"]} | {dt} '
-                  f'| {r["pos_err_mm_mean"]:.2f} / {r["pos_err_mm_p95"]:.2f} '
-                  f'| {r["rot_err_deg_mean"]:.2f} / {r["rot_err_deg_p95"]:.2f} '
-                  f'| {r["box_dz_mm_max"]:.2f} | {r["unstable"]} |')
+            dt = f"{r['substeps']} x {r['timestep'] * 1e3:g} ms"
+            print(
+                f"| {r['device']} | {r['date']} | {r['batch']} | {dt} "
+                f"| {r['pos_err_mm_mean']:.2f} / {r['pos_err_mm_p95']:.2f} "
+                f"| {r['rot_err_deg_mean']:.2f} / {r['rot_err_deg_p95']:.2f} "
+                f"| {r['box_dz_mm_max']:.2f} | {r['unstable']} |"
+            )
         print()
     stab = [r for r in rows if r.get("bench") == "stability"]
     if stab:
-        print("| card | date | batch | steps | substeps x dt | solver it. | unstable fraction "
-              "| NaN envs | fastest joint at blow-up |")
+        print(
+            "| card | date | batch | steps | substeps x dt | solver it. | unstable fraction "
+            "| NaN envs | fastest joint at blow-up |"
+        )
         print("|---|---|---|---|---|---|---|---|---|")
         for r in stab:
-            dt = f'{r["substeps"]} x {r["timestep"] * 1e3:g} ms'
+            dt = f"{r['substeps']} x {r['timestep'] * 1e3:g} ms"
             joints = ", ".join(f"{k}: {v}" for k, v in r["fastest_joint_at_blowup"].items()) or "-"
-            print(f'| {r["device"]} | {r["date"]} | {r["batch"]} | {r["steps"]} | {dt} '
-                  f'| {r["solver_iterations"]} | {r["unstable_frac"]:.4f} | {r["nan_envs"]} '
-                  f'| {joints} |')
+            print(
+                f"| {r['device']} | {r['date']} | {r['batch']} | {r['steps']} | {dt} "
+                f"| {r['solver_iterations']} | {r['unstable_frac']:.4f} | {r['nan_envs']} "
+                f"| {joints} |"
+            )
 
 
 if __name__ == "__main__":

@@ -51,6 +51,8 @@ class Task(abc.ABC):
     name: str = ""
     scene: pathlib.Path
     objects: tuple[str, ...] = ()
+    # Free bodies that `placements()` samples, in its order; None means `objects`.
+    placed: tuple[str, ...] | None = None
     horizon: int = 400
     cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
     variants: tuple[str, ...] = ("D0", "D1", "D2")
@@ -96,11 +98,19 @@ class Task(abc.ABC):
     def sample_objects(self, rng: jax.Array, qpos: jax.Array) -> jax.Array:
         """Write sampled object poses into `qpos` (the `Env.sample_objects` hook)."""
         placed = placement_lib.sample_placements(rng, self.placements())
-        for i, body in enumerate(self.objects):
+        for i, body in enumerate(self.placed or self.objects):
             adr = self.free_joint_qpos(body)
             qpos = qpos.at[adr : adr + 3].set(placed.pos[i])
             qpos = qpos.at[adr + 3 : adr + 7].set(placed.quat[i])
+        return self.reset_joints(qpos)
+
+    def reset_joints(self, qpos: jax.Array) -> jax.Array:
+        """Set task joints (hinges, drawers) at reset; default leaves qpos as it is."""
         return qpos
+
+    def object_extra(self, d: mjx.Data) -> jax.Array | None:
+        """Task state appended to the `object` observation after the object poses (k,), or None."""
+        return None
 
     def grasped(self, d: mjx.Data, obj_geoms) -> jax.Array:
         """robosuite `_check_grasp` of the Panda's two pads on `obj_geoms`."""
@@ -114,4 +124,7 @@ class Task(abc.ABC):
             objects=self.objects,
             sample_objects=self.sample_objects,
             success=lambda m, d: self.success(d),
+            object_extra=self.object_extra
+            if type(self).object_extra is not Task.object_extra
+            else None,
         )

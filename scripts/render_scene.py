@@ -14,13 +14,15 @@ import jax  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
+import tasks  # noqa: E402
 from rgen_jax.sim import Env, EnvConfig, RenderConfig, Renderer, save_png  # noqa: E402
 from tasks.common import load_model  # noqa: E402
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("scene", help="MJCF file that includes tasks/common/panda.xml")
+    p.add_argument("scene", help="a task name (tasks.REGISTRY) or an MJCF file with the Panda")
+    p.add_argument("--variant", default="D2", help="reset range of a task")
     p.add_argument("--out", default="docs/images")
     p.add_argument("--prefix", default=None, help="file name prefix (default: scene name)")
     p.add_argument(
@@ -29,9 +31,14 @@ def main(argv=None):
     p.add_argument("--size", type=int, nargs="+", default=[84, 256])
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    model = load_model(args.scene)
-    prefix = args.prefix or pathlib.Path(args.scene).stem
-    env = Env(model, EnvConfig(cameras=()))
+    if args.scene in tasks.REGISTRY:
+        task = tasks.make(args.scene, args.variant, env_config=EnvConfig(cameras=()))
+        model, env = task.model, task.make_env()
+        prefix = args.prefix or args.scene
+    else:
+        model = load_model(args.scene)
+        env = Env(model, EnvConfig(cameras=()))
+        prefix = args.prefix or pathlib.Path(args.scene).stem
     data, _ = jax.jit(env.reset_physics)(jax.random.PRNGKey(args.seed))
     for size in args.size:
         renderer = Renderer(model, tuple(args.cameras), RenderConfig(height=size, width=size))

@@ -4,10 +4,12 @@
 """
 
 from rgen_jax.task import Task
+from tasks.coffee import Coffee
 from tasks.threading import Threading
 
 REGISTRY: dict[str, type[Task]] = {
     Threading.name: Threading,
+    Coffee.name: Coffee,
 }
 
 

@@ -109,6 +109,8 @@ class Env:
       sample_objects: `(rng, qpos) -> qpos` that places the objects at reset; default keeps the
         MJCF's initial object poses.
       success: `(mjx_model, data) -> bool` task success; default never succeeds.
+      object_extra: `(data) -> (k,)` task state appended to the `object` observation after the
+        per-object poses (e.g. Coffee's lid hinge angle).
     """
 
     def __init__(
@@ -119,6 +121,7 @@ class Env:
         objects: Sequence[str] = (),
         sample_objects: SampleObjects | None = None,
         success: Success | None = None,
+        object_extra: Callable[[mjx.Data], jax.Array] | None = None,
     ):
         self.config = config or EnvConfig()
         cfg = self.config
@@ -143,6 +146,7 @@ class Env:
         self.object_bodies = np.array(body_ids, dtype=np.int32)
         self._sample_objects = sample_objects
         self._success = success
+        self._object_extra = object_extra
         self.renderer = render_lib.Renderer(m, cfg.cameras, cfg.render) if cfg.cameras else None
         self._data0 = mjx.make_data(m, impl="jax")
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
@@ -291,6 +295,8 @@ class Env:
                 axis=-1,
             )
             obs["object"] = per_obj.reshape(-1)
+            if self._object_extra is not None:
+                obs["object"] = jnp.concatenate([obs["object"], self._object_extra(data)])
         if render and self.renderer is not None:
             for name, image in self.renderer.render(data).items():
                 obs[f"{name}_image"] = image.rgb

@@ -1,0 +1,101 @@
+"""MimicGen Coffee (reference/tasks.md 3), horizon 400, stages: grasp pod -> insert and close."""
+
+import math
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from rgen_jax.sim import contacts
+from rgen_jax.sim.placement import Placement
+from rgen_jax.task import Stage, Task
+
+_PI = math.pi
+# (machine x, y, yaw), (pod x, y) ranges per variant (tasks.md 3.2); the pod's yaw is always 0.
+_RANGES = {
+    "D0": (((0.0, 0.0), (-0.1, -0.1), (-_PI / 6, -_PI / 6)), ((-0.13, -0.07), (0.17, 0.23))),
+    "D1": (((0.05, 0.15), (-0.2, -0.1), (-_PI / 6, _PI / 3)), ((-0.2, 0.05), (0.17, 0.3))),
+    "D2": (((-0.05, 0.05), (0.1, 0.2), (2 * _PI / 3, 7 * _PI / 6)), ((-0.2, 0.05), (-0.3, -0.17))),
+}
+MACHINE_RADIUS = 0.158  # robosuite horizontal_radius with the cup
+MACHINE_BOTTOM = -0.1105
+POD_RADIUS = 0.0243
+POD_HALF_HEIGHT = 0.023103
+HOLDER_HALF_HEIGHT = 0.028
+HOLDER_OUTER_RADIUS = 0.0295
+LID_HALF_HEIGHT = 0.0095
+LID_OPEN = 2 * _PI / 3  # hinge qpos at every reset
+LID_CLOSED_BELOW = math.radians(15.0)  # robosuite's code uses 15 degrees (its comment says 5)
+
+
+class Coffee(Task):
+    name = "coffee"
+    scene = pathlib.Path(__file__).parent / "scene.xml"
+    objects = (
+        "coffee_pod",
+        "coffee_machine_root",
+        "coffee_machine_pod_holder_root",
+        "coffee_machine_lid_main",
+    )
+    placed = ("coffee_machine_root", "coffee_pod")  # robosuite's sampling order
+    horizon = 400
+
+    def resolve(self, model: mujoco.MjModel) -> None:
+        self._pod = model.body("coffee_pod").id
+        self._holder = model.body("coffee_machine_pod_holder_root").id
+        self._lid = model.body("coffee_machine_lid_main").id
+        self._hinge_qpos = int(model.joint("coffee_machine_lid_hinge").qposadr[0])
+        self._pod_geoms = contacts.body_geom_ids(model, "coffee_pod")
+
+    def placements(self) -> tuple[Placement, ...]:
+        machine, (pod_x, pod_y) = _RANGES[self.variant]
+        return (
+            Placement(
+                *machine,
+                z_offset=0.0,
+                bottom_offset=MACHINE_BOTTOM,
+                horizontal_radius=MACHINE_RADIUS,
+            ),
+            Placement(
+                pod_x,
+                pod_y,
+                (0.0, 0.0),
+                z_offset=0.0,
+                bottom_offset=-POD_HALF_HEIGHT,
+                horizontal_radius=POD_RADIUS,
+            ),
+        )
+
+    def reset_joints(self, qpos: jax.Array) -> jax.Array:
+        return qpos.at[self._hinge_qpos].set(LID_OPEN)
+
+    def hinge_angle(self, d: mjx.Data) -> jax.Array:
+        return d.qpos[self._hinge_qpos]
+
+    def object_extra(self, d: mjx.Data) -> jax.Array:
+        return self.hinge_angle(d)[None]
+
+    def lid_closed(self, d: mjx.Data) -> jax.Array:
+        return self.hinge_angle(d) < LID_CLOSED_BELOW
+
+    def pod_seated(self, d: mjx.Data) -> jax.Array:
+        """robosuite pod_check: centred in the holder, not below its bottom, under the lid."""
+        p, h, lid = d.xpos[self._pod], d.xpos[self._holder], d.xpos[self._lid]
+        centred = jnp.linalg.norm(p[:2] - h[:2]) <= HOLDER_OUTER_RADIUS - POD_RADIUS
+        above_bottom = p[2] - POD_HALF_HEIGHT >= h[2] - HOLDER_HALF_HEIGHT
+        under_lid = p[2] + POD_HALF_HEIGHT <= lid[2] - LID_HALF_HEIGHT
+        return centred & above_bottom & under_lid
+
+    def success(self, d: mjx.Data) -> jax.Array:
+        return self.lid_closed(d) & self.pod_seated(d)
+
+    def pod_grasped(self, d: mjx.Data) -> jax.Array:
+        return self.grasped(d, self._pod_geoms)
+
+    def stages(self) -> tuple[Stage, ...]:
+        return (
+            Stage("grasp_pod", "coffee_pod", self.pod_grasped, offset=(5, 10)),
+            Stage("insert_close", "coffee_machine_root", None),
+        )
