@@ -21,6 +21,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -55,6 +56,10 @@ def _compiled_gb(compiled) -> float | None:
         return None
 
 
+def _cone_name(env: Env) -> str:
+    return "elliptic" if env.mj_model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else "pyramidal"
+
+
 def _emit(record: dict, out: str | None) -> None:
     record = {**record, "device": _device_name(), "date": datetime.date.today().isoformat()}
     line = json.dumps(record)
@@ -64,19 +69,20 @@ def _emit(record: dict, out: str | None) -> None:
             f.write(line + "\n")
 
 
-def _make_env(substeps: int, timestep: float, iterations: int | None, render: bool) -> Env:
+def _make_env(substeps, timestep, iterations, render, cone=None) -> Env:
     cfg = EnvConfig(
         n_substeps=substeps,
         timestep=timestep,
         solver_iterations=iterations,
+        cone=cone,
         cameras=_CAMERAS if render else (),
         horizon=10**9,
     )
     return Env(box_scene(), cfg, objects=("box",))
 
 
-def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out):
-    env = _make_env(substeps, timestep, iterations, render)
+def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out, cone=None):
+    env = _make_env(substeps, timestep, iterations, render, cone)
     venv = VmapEnv(env, batch)
 
     def rollout(state, rng):
@@ -107,6 +113,7 @@ def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out)
             "substeps": substeps,
             "timestep": env.mj_model.opt.timestep,
             "solver_iterations": int(env.mj_model.opt.iterations),
+            "cone": _cone_name(env),
             "render": render,
             "steps_per_s": batch * unroll * calls / wall,
             "compile_s": compile_s,
@@ -146,9 +153,9 @@ def bench_render(batch, calls, out):
     )
 
 
-def validate(batch, substeps, timestep, iterations, out):
+def validate(batch, substeps, timestep, iterations, out, cone=None):
     """Tracking and resting-contact fidelity of a setting, same targets as the default setting."""
-    env = _make_env(substeps, timestep, iterations, render=False)
+    env = _make_env(substeps, timestep, iterations, False, cone)
     cfg = env.config.controller
     idx = env.robot
 
@@ -192,6 +199,7 @@ def validate(batch, substeps, timestep, iterations, out):
             "substeps": substeps,
             "timestep": env.mj_model.opt.timestep,
             "solver_iterations": int(env.mj_model.opt.iterations),
+            "cone": _cone_name(env),
             "pos_err_mm_mean": float(np.mean(pos_err) * 1e3),
             "pos_err_mm_p95": float(np.percentile(pos_err, 95) * 1e3),
             "rot_err_deg_mean": float(np.rad2deg(np.mean(rot_err))),
@@ -209,6 +217,7 @@ def main(argv=None):
     p.add_argument("--render", choices=["off", "on", "both"], default="both")
     p.add_argument("--substeps", type=int, default=25)
     p.add_argument("--timestep", type=float, default=0.002)
+    p.add_argument("--cone", choices=["elliptic", "pyramidal"], default=None)
     p.add_argument("--iterations", type=int, default=None, help="solver iterations (MJCF: 4)")
     p.add_argument("--unroll", type=int, default=20, help="control steps per jitted call")
     p.add_argument("--calls", type=int, default=3)
@@ -221,7 +230,7 @@ def main(argv=None):
     jax.config.update("jax_default_matmul_precision", "highest")
     for batch in args.batch:
         if args.validate:
-            validate(batch, args.substeps, args.timestep, args.iterations, args.out)
+            validate(batch, args.substeps, args.timestep, args.iterations, args.out, args.cone)
             continue
         if args.render_only:
             bench_render(batch, args.calls, args.out)
@@ -238,6 +247,7 @@ def main(argv=None):
                     args.unroll,
                     args.calls,
                     args.out,
+                    args.cone,
                 )
             except Exception as err:  # report OOM and carry on with the next size
                 _emit(

@@ -23,12 +23,13 @@ from rgen_jax.sim.env import Env  # noqa: E402
 from tasks.common import box_scene  # noqa: E402
 
 
-def run(batch, steps, substeps, timestep, iterations, out):
+def run(batch, steps, substeps, timestep, iterations, out, cone=None):
     model = box_scene()
     cfg = EnvConfig(
         n_substeps=substeps,
         timestep=timestep,
         solver_iterations=iterations,
+        cone=cone,
         cameras=(),
         horizon=10**9,
     )
@@ -62,6 +63,9 @@ def run(batch, steps, substeps, timestep, iterations, out):
         "substeps": substeps,
         "timestep": env.mj_model.opt.timestep,
         "solver_iterations": int(env.mj_model.opt.iterations),
+        "cone": "elliptic"
+        if env.mj_model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        else "pyramidal",
         "unstable_frac": float(bad.mean()),
         "nan_envs": int(nan.any(0).sum()),
         "fastest_joint_at_blowup": dict(Counter(dof_names)),
@@ -82,11 +86,12 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--substeps", type=int, default=25)
     p.add_argument("--timestep", type=float, default=0.002)
+    p.add_argument("--cone", choices=["elliptic", "pyramidal"], default=None)
     p.add_argument("--iterations", type=int, default=None)
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")
-    run(args.batch, args.steps, args.substeps, args.timestep, args.iterations, args.out)
+    run(args.batch, args.steps, args.substeps, args.timestep, args.iterations, args.out, args.cone)
 
 
 if __name__ == "__main__":

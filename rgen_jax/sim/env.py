@@ -35,6 +35,7 @@ class EnvConfig:
       timestep: physics timestep (s); None keeps the MJCF's (2 ms).
       solver_iterations: constraint-solver iterations; None keeps the MJCF's.
       ls_iterations: solver line-search iterations; None keeps the MJCF's.
+      cone: friction cone, "elliptic" or "pyramidal"; None keeps the MJCF's.
       init_noise: std of the Gaussian noise on the initial arm joints (rad), robosuite "default".
       horizon: control steps before an episode is truncated.
       terminate_on_success: end the episode at the first successful step.
@@ -48,6 +49,7 @@ class EnvConfig:
     timestep: float | None = None
     solver_iterations: int | None = None
     ls_iterations: int | None = None
+    cone: str | None = None
     init_noise: float = 0.02
     horizon: int = 400
     terminate_on_success: bool = True
@@ -96,6 +98,14 @@ def _apply_config(model: mujoco.MjModel, cfg: EnvConfig) -> mujoco.MjModel:
         model.opt.iterations = cfg.solver_iterations
     if cfg.ls_iterations is not None:
         model.opt.ls_iterations = cfg.ls_iterations
+    if cfg.cone is not None:
+        cones = {
+            "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC,
+            "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL,
+        }
+        if cfg.cone not in cones:
+            raise ValueError(f"cone must be 'elliptic' or 'pyramidal', got {cfg.cone!r}")
+        model.opt.cone = cones[cfg.cone]
     return model
 
 

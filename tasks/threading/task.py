@@ -46,6 +46,8 @@ class Threading(Task):
         self._shaft = int(contacts.geom_ids(model, ("needle_obj_needle",))[0])
         self._ring_center = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ring_center")
         self._needle_geoms = contacts.body_geom_ids(model, "needle_obj")
+        self.needle_body = model.body("needle_obj").id
+        self.tripod_body = model.body("tripod_obj").id
 
     def placements(self) -> tuple[Placement, ...]:
         needle, tripod = _RANGES[self.variant]

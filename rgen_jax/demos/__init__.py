@@ -1,0 +1,1 @@
+"""Source demonstrations: scripted demonstrators, annotation, robomimic-format HDF5."""

@@ -1,0 +1,93 @@
+"""Scripted Threading demonstrator: grasp the shaft from above, lift, align with the ring, insert.
+
+Reads privileged object poses; runs under `vmap`. Per-episode variety: hover height, grasp point
+along the shaft, speed, the stand-off before insertion, and random pauses between phases.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from rgen_jax.demos import scripted
+from rgen_jax.sim.env import Env, State
+
+HOVER, DESCEND, CLOSE, LIFT, ABOVE, PRE, INSERT, HOLD = range(8)
+_PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down)
+_SHAFT_IN_BODY = jnp.array([0.0, -0.02, 0.0])  # shaft geom centre in the needle body frame
+_TIP_TO_CENTRE = 0.06  # shaft centre to tip (m)
+
+
+def init_script(rng: jax.Array) -> scripted.ScriptState:
+    """Per-episode random parameters of the demonstrator."""
+    keys = jax.random.split(rng, 6)
+    params = {
+        "hover_dz": jax.random.uniform(keys[0], (), minval=0.05, maxval=0.09),
+        "grasp_y": jax.random.uniform(keys[1], (), minval=-0.012, maxval=0.008),
+        "speed": jax.random.uniform(keys[2], (), minval=0.6, maxval=1.0),
+        "standoff": jax.random.uniform(keys[3], (), minval=0.02, maxval=0.04),
+        "lift_z": jax.random.uniform(keys[4], (), minval=1.03, maxval=1.07),
+    }
+    zero = jnp.zeros((), jnp.int32)
+    return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[5])
+
+
+def script_step(task, env: Env, script: scripted.ScriptState, state: State):
+    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+    d = state.data
+    p = script.params
+    needle_pos = d.xpos[task.needle_body]
+    needle_rot = d.xmat[task.needle_body].reshape(3, 3)
+    tripod_rot = d.xmat[task.tripod_body].reshape(3, 3)
+    ring = d.site_xpos[task._ring_center]
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
+
+    # Grasp: top-down, pads closing across the shaft (needle x), centred on the shaft.
+    grasp = needle_pos + needle_rot @ jnp.array([0.0, p["grasp_y"], 0.0])
+    grasp = grasp.at[2].add(-_PAD_ABOVE_SITE)
+    rot_grasp = scripted.top_down_rotation(needle_rot[:, 0], eef_rot)
+
+    # Insertion: tip along the ring axis, coming from the side the needle is on.
+    axis = tripod_rot[:, 0].at[2].set(0.0)
+    axis = axis / jnp.maximum(jnp.linalg.norm(axis), 1e-9)
+    side = jnp.where(jnp.dot(ring - needle_pos, axis) >= 0, 1.0, -1.0)
+    tip_dir = side * axis
+    y_axis = -tip_dir  # needle +y (towards the handle) points away from the ring
+    z_axis = jnp.array([0.0, 0.0, 1.0])
+    rot_needle_goal = jnp.stack([jnp.cross(y_axis, z_axis), y_axis, z_axis], axis=1)
+    eef_in_needle = scripted.relative_transform(needle_pos, needle_rot, eef_pos, eef_rot)
+
+    def eef_for_shaft(shaft_centre):
+        body = shaft_centre - rot_needle_goal @ _SHAFT_IN_BODY
+        return scripted.compose(body, rot_needle_goal, *eef_in_needle)
+
+    pre_pos, pre_rot = eef_for_shaft(ring - tip_dir * (_TIP_TO_CENTRE + 0.005 + p["standoff"]))
+    in_pos, in_rot = eef_for_shaft(ring + tip_dir * 0.002)
+    above_pos = pre_pos.at[2].set(jnp.maximum(pre_pos[2] + 0.05, p["lift_z"]))
+
+    lift_pos = jnp.array([eef_pos[0], eef_pos[1], p["lift_z"]])
+    targets = [
+        (grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0),  # HOVER
+        (grasp, rot_grasp, -1.0),  # DESCEND
+        (grasp, rot_grasp, 1.0),  # CLOSE
+        (lift_pos, eef_rot, 1.0),  # LIFT
+        (above_pos, pre_rot, 1.0),  # ABOVE
+        (pre_pos, pre_rot, 1.0),  # PRE
+        (in_pos, in_rot, 1.0),  # INSERT
+        (in_pos, in_rot, 1.0),  # HOLD
+    ]
+    phase = jnp.clip(script.phase, 0, HOLD)
+    pos_t = jnp.stack([t[0] for t in targets])[phase]
+    rot_t = jnp.stack([t[1] for t in targets])[phase]
+    grip = jnp.array([t[2] for t in targets])[phase]
+    speed = jnp.where(phase >= INSERT, 0.35, p["speed"])
+    speed = jnp.where(script.pause > 0, 0.0, speed)
+    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
+    # A pause holds the arm still (zero delta) but keeps the gripper command.
+    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
+
+    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
+    tol_pos = jnp.array([0.012, 0.004, 0.0, 0.015, 0.015, 0.005, 0.003, 0.0])[phase]
+    tol_rot = jnp.array([0.1, 0.06, 0.0, 1.0, 0.1, 0.04, 0.04, 0.0])[phase]
+    timeout = jnp.array([60, 40, 10, 40, 60, 50, 60, 10**6])[phase]
+    reached = (pos_err < tol_pos) & (rot_err < tol_rot) & (phase != CLOSE)
+    script = scripted.advance(script, reached, timeout, max_pause=3)
+    return action, script
