@@ -60,7 +60,20 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
         return scripted.compose(body, rot_needle_goal, *eef_in_needle)
 
     pre_pos, pre_rot = eef_for_shaft(ring - tip_dir * (_TIP_TO_CENTRE + 0.005 + p["standoff"]))
-    in_pos, in_rot = eef_for_shaft(ring + tip_dir * 0.002)
+    # Alignment of the needle itself with the hole (what insertion needs, whatever the grasp
+    # slipped): lateral offset of the shaft centre from the ring axis, and the shaft's tilt.
+    shaft = d.geom_xpos[task._shaft]
+    rel = tripod_rot.T @ (shaft - ring)
+    lateral = jnp.linalg.norm(rel[1:])
+    tilt = jnp.arccos(jnp.clip(jnp.dot(-needle_rot[:, 1], tip_dir), -1.0, 1.0))
+    aligned = (lateral < 0.0015) & (tilt < 0.035)
+    # Insertion servo: push the shaft along the hole axis a few mm per step while cancelling its
+    # measured lateral offset, so controller lag or grasp slip cannot walk it into the ring.
+    remaining = jnp.dot(ring + tip_dir * 0.002 - shaft, tip_dir)
+    lateral_world = tripod_rot[:, 1:] @ rel[1:]
+    push = tip_dir * jnp.clip(remaining, 0.0, 0.006) - lateral_world
+    in_pos = eef_pos + push
+    _, in_rot = eef_for_shaft(ring + tip_dir * 0.002)
     above_pos = pre_pos.at[2].set(jnp.maximum(pre_pos[2] + 0.05, p["lift_z"]))
 
     lift_pos = jnp.array([eef_pos[0], eef_pos[1], p["lift_z"]])
@@ -78,16 +91,18 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     pos_t = jnp.stack([t[0] for t in targets])[phase]
     rot_t = jnp.stack([t[1] for t in targets])[phase]
     grip = jnp.array([t[2] for t in targets])[phase]
-    speed = jnp.where(phase >= INSERT, 0.35, p["speed"])
+    speed = jnp.where(phase >= PRE, 0.25, p["speed"])
+    speed = jnp.where(phase >= INSERT, 0.2, speed)
     speed = jnp.where(script.pause > 0, 0.0, speed)
     action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
     # A pause holds the arm still (zero delta) but keeps the gripper command.
     action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
 
     pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
-    tol_pos = jnp.array([0.012, 0.004, 0.0, 0.015, 0.015, 0.005, 0.003, 0.0])[phase]
-    tol_rot = jnp.array([0.1, 0.06, 0.0, 1.0, 0.1, 0.04, 0.04, 0.0])[phase]
-    timeout = jnp.array([60, 40, 10, 40, 60, 50, 60, 10**6])[phase]
+    tol_pos = jnp.array([0.012, 0.004, 0.0, 0.015, 0.015, 0.01, 0.0005, 0.0])[phase]
+    tol_rot = jnp.array([0.1, 0.06, 0.0, 1.0, 0.1, 0.1, 0.04, 0.0])[phase]
+    timeout = jnp.array([60, 40, 10, 40, 60, 80, 80, 10**6])[phase]
     reached = (pos_err < tol_pos) & (rot_err < tol_rot) & (phase != CLOSE)
+    reached = jnp.where(phase == PRE, reached & aligned, reached)
     script = scripted.advance(script, reached, timeout, max_pause=3)
     return action, script
