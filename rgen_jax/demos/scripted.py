@@ -41,16 +41,17 @@ def eef_pose(env: Env, state: State) -> tuple[jax.Array, jax.Array]:
     return d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
 
 
-def top_down_rotation(finger_axis: jax.Array, current_rot: jax.Array) -> jax.Array:
+def top_down_rotation(finger_axis: jax.Array, prefer_x: jax.Array | None = None) -> jax.Array:
     """grip_site rotation pointing straight down with the pads closing along `finger_axis`.
 
-    The grip_site x axis is the pad-separation axis and z points out of the hand. Of the two
-    equivalent choices (+/- finger_axis) the one nearer the current x axis is returned, so the
-    wrist turns by at most 90 degrees.
+    The grip_site x axis is the pad-separation axis and z points out of the hand. With
+    `prefer_x`, of the two equivalent choices (+/- finger_axis) the one nearer `prefer_x` is
+    returned (pass the current x axis to turn the wrist by at most 90 degrees).
     """
     u = finger_axis.at[2].set(0.0)
     u = u / jnp.maximum(jnp.linalg.norm(u), 1e-9)
-    u = jnp.where(jnp.dot(u, current_rot[:, 0]) < 0, -u, u)
+    if prefer_x is not None:
+        u = jnp.where(jnp.dot(u, prefer_x) < 0, -u, u)
     z = jnp.array([0.0, 0.0, -1.0])
     return jnp.stack([u, jnp.cross(z, u), z], axis=1)
 

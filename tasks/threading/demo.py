@@ -43,7 +43,6 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     # Grasp: top-down, pads closing across the shaft (needle x), centred on the shaft.
     grasp = needle_pos + needle_rot @ jnp.array([0.0, p["grasp_y"], 0.0])
     grasp = grasp.at[2].add(-_PAD_ABOVE_SITE)
-    rot_grasp = scripted.top_down_rotation(needle_rot[:, 0], eef_rot)
 
     # Insertion: tip along the ring axis, coming from the side the needle is on.
     axis = tripod_rot[:, 0].at[2].set(0.0)
@@ -53,6 +52,14 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     y_axis = -tip_dir  # needle +y (towards the handle) points away from the ring
     z_axis = jnp.array([0.0, 0.0, 1.0])
     rot_needle_goal = jnp.stack([jnp.cross(y_axis, z_axis), y_axis, z_axis], axis=1)
+
+    # Top-down grasp across the shaft. Of the two finger directions (+/- needle x), take the one
+    # whose gripper x axis at insertion stays nearer robosuite's neutral wrist (world +y), so the
+    # later turn to the ring does not run the wrist into its joint limits.
+    u = needle_rot[:, 0]
+    x_at_insert = rot_needle_goal @ (needle_rot.T @ u)
+    u = jnp.where(x_at_insert[1] >= 0, u, -u)
+    rot_grasp = scripted.top_down_rotation(u)
     eef_in_needle = scripted.relative_transform(needle_pos, needle_rot, eef_pos, eef_rot)
 
     def eef_for_shaft(shaft_centre):
