@@ -111,3 +111,33 @@ def test_stages_registry_and_bad_input():
         tasks.make("sewing")
     with pytest.raises(ValueError, match="unknown variant 'D3'"):
         tasks.make("threading", "D3")
+
+
+@pytest.mark.slow
+def test_scripted_demo_succeeds_on_a_fixed_seed():
+    """One D2 episode of the scripted demonstrator: grasp signal first, then task success."""
+    from tasks.threading import demo
+
+    task = tasks.make(
+        "threading", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
+    )
+    env = task.make_env()
+
+    @jax.jit
+    def episode(rng):
+        rng_env, rng_script = jax.random.split(rng)
+        state, script = env.reset(rng_env), demo.init_script(rng_script)
+
+        def body(carry, _):
+            state, script = carry
+            action, script = demo.script_step(task, env, script, state)
+            state = env.step(state, action)
+            info = (state.info["success"], task.needle_grasped(state.data), state.info["unstable"])
+            return (state, script), info
+
+        return jax.lax.scan(body, (state, script), None, length=task.horizon)[1]
+
+    success, grasp, unstable = jax.device_get(episode(jax.random.PRNGKey(5)))
+    assert success.any(), "the scripted demo did not thread the needle"
+    assert grasp.any() and np.argmax(grasp) < np.argmax(success)
+    assert not unstable.any()

@@ -14,6 +14,10 @@ HOVER, DESCEND, CLOSE, LIFT, ABOVE, PRE, INSERT, HOLD = range(8)
 _PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down)
 _SHAFT_IN_BODY = jnp.array([0.0, -0.02, 0.0])  # shaft geom centre in the needle body frame
 _TIP_TO_CENTRE = 0.06  # shaft centre to tip (m)
+# Preferred gripper x axis at insertion: robosuite's neutral wrist (world +y), tilted towards -x
+# so that a ring axis along world y (D0) does not leave the choice to rounding. Measured on CPU
+# (8 D0 episodes): tilted towards -x 8/8 succeed, towards +x 0/8 (the wrist reaches its limit).
+_NEUTRAL_X = jnp.array([-0.3, 0.954, 0.0])
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -58,7 +62,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     # later turn to the ring does not run the wrist into its joint limits.
     u = needle_rot[:, 0]
     x_at_insert = rot_needle_goal @ (needle_rot.T @ u)
-    u = jnp.where(x_at_insert[1] >= 0, u, -u)
+    u = jnp.where(jnp.dot(x_at_insert, _NEUTRAL_X) >= 0, u, -u)
     rot_grasp = scripted.top_down_rotation(u)
     eef_in_needle = scripted.relative_transform(needle_pos, needle_rot, eef_pos, eef_rot)
 
