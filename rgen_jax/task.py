@@ -124,7 +124,5 @@ class Task(abc.ABC):
             objects=self.objects,
             sample_objects=self.sample_objects,
             success=lambda m, d: self.success(d),
-            object_extra=self.object_extra
-            if type(self).object_extra is not Task.object_extra
-            else None,
+            object_extra=self.object_extra,
         )

@@ -9,6 +9,7 @@ from mujoco import mjx
 import tasks
 from rgen_jax import geometry
 from rgen_jax.sim import EnvConfig
+from tasks.threading import demo
 from tasks.threading import task as threading_task
 
 
@@ -116,8 +117,6 @@ def test_stages_registry_and_bad_input():
 @pytest.mark.slow
 def test_scripted_demo_succeeds_on_a_fixed_seed():
     """One D2 episode of the scripted demonstrator: grasp signal first, then task success."""
-    from tasks.threading import demo
-
     task = tasks.make(
         "threading", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
     )

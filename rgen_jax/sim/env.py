@@ -119,8 +119,8 @@ class Env:
       sample_objects: `(rng, qpos) -> qpos` that places the objects at reset; default keeps the
         MJCF's initial object poses.
       success: `(mjx_model, data) -> bool` task success; default never succeeds.
-      object_extra: `(data) -> (k,)` task state appended to the `object` observation after the
-        per-object poses (e.g. Coffee's lid hinge angle).
+      object_extra: `(data) -> (k,) | None` task state appended to the `object` observation
+        after the per-object poses (e.g. Coffee's lid hinge angle); None appends nothing.
     """
 
     def __init__(
@@ -305,8 +305,9 @@ class Env:
                 axis=-1,
             )
             obs["object"] = per_obj.reshape(-1)
-            if self._object_extra is not None:
-                obs["object"] = jnp.concatenate([obs["object"], self._object_extra(data)])
+            extra = None if self._object_extra is None else self._object_extra(data)
+            if extra is not None:
+                obs["object"] = jnp.concatenate([obs["object"], extra])
         if render and self.renderer is not None:
             for name, image in self.renderer.render(data).items():
                 obs[f"{name}_image"] = image.rgb
