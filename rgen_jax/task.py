@@ -112,6 +112,11 @@ class Task(abc.ABC):
         """Task state appended to the `object` observation after the object poses (k,), or None."""
         return None
 
+    def demonstrator(self) -> tuple[Callable, Callable]:
+        """The scripted source demonstrator: `(init(rng) -> script, step(env, script, state) ->
+        (action, script))`, both pure functions of one environment."""
+        raise ValueError(f"task '{self.name}' has no scripted demonstrator yet")
+
     def grasped(self, d: mjx.Data, obj_geoms) -> jax.Array:
         """robosuite `_check_grasp` of the Panda's two pads on `obj_geoms`."""
         return contacts.grasped(d, self._pads[0], self._pads[1], jnp.asarray(obj_geoms))

@@ -1,0 +1,185 @@
+"""Collect scripted source demonstrations into a robomimic-format HDF5 file.
+
+  python -m rgen_jax.demos.collect --task threading --num 10 --variant D0 --out demos.hdf5
+
+Runs the task's scripted demonstrator on a batch of environments at a time (one jitted
+`vmap(scan)` per batch, cameras rendered every step), keeps the episodes that succeed (cut at
+their first successful step) and writes the first `--num` of them; failures are not written.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rgen_jax.demos import hdf5
+from rgen_jax.sim.env import EnvConfig
+
+
+def _pose_matrix(pos, rot):
+    return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
+
+
+def make_episode_fn(task, env):
+    """jit(vmap) of one scripted episode: per-step records of everything a dataset stores."""
+    init_script, script_step = task.demonstrator()
+    stages = task.stages()
+
+    def episode(rng):
+        rng_env, rng_script = jax.random.split(rng)
+        state, script = env.reset(rng_env), init_script(rng_script)
+
+        def body(carry, _):
+            state, script = carry
+            action, script = script_step(env, script, state)
+            d = state.data
+            eef = _pose_matrix(
+                d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
+            )
+            objects = {
+                name: _pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
+                for name, b in zip(env.object_names, env.object_bodies, strict=True)
+            }
+            signals = {
+                s.name: (s.termination(d) if s.termination is not None else task.success(d))
+                for s in stages
+            }
+            record = {
+                "obs": state.obs,
+                "actions": action,
+                "states": jnp.concatenate([d.qpos, d.qvel]),
+                "datagen_info": {
+                    "eef_pose": eef,
+                    "object_poses": objects,
+                    "gripper_action": action[-1:],
+                    "subtask_term_signals": signals,
+                },
+            }
+            state = env.step(state, action)
+            return (state, script), (record, state.info["success"], state.info["unstable"])
+
+        _, (records, success, unstable) = jax.lax.scan(
+            body, (state, script), None, length=task.horizon
+        )
+        return records, success, unstable
+
+    return jax.jit(jax.vmap(episode))
+
+
+def collect(task, num: int, batch: int, seed: int, max_attempts: int, log=print):
+    """Run batches until `num` successful episodes; returns (demos, attempts, successes)."""
+    env = task.make_env()
+    episode = make_episode_fn(task, env)
+    rng = jax.random.PRNGKey(seed)
+    demos, attempts, n_success, n_unstable = [], 0, 0, 0
+    while len(demos) < num and attempts < max_attempts:
+        rng, rng_batch = jax.random.split(rng)
+        t0 = time.perf_counter()
+        records, success, unstable = jax.device_get(episode(jax.random.split(rng_batch, batch)))
+        attempts += batch
+        n_unstable += int(np.asarray(unstable).any(axis=1).sum())
+        for i in range(batch):
+            if not success[i].any() or unstable[i].any() or len(demos) >= num:
+                continue
+            end = int(np.argmax(success[i])) + 1
+            demos.append(jax.tree.map(lambda x, i=i, end=end: np.asarray(x[i, :end]), records))
+        n_success += int(np.asarray(success).any(axis=1).sum())
+        log(
+            f"batch of {batch}: {int(success.any(axis=1).sum())} succeeded "
+            f"({time.perf_counter() - t0:.1f} s); kept {len(demos)}/{num}"
+        )
+    return demos, attempts, n_success, n_unstable
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", required=True)
+    p.add_argument("--variant", default="D0")
+    p.add_argument("--num", type=int, default=10, help="successful demos to write")
+    p.add_argument("--batch", type=int, default=16, help="episodes per jitted batch")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-attempts", type=int, default=1000)
+    p.add_argument("--out", required=True)
+    p.add_argument("--overwrite", action="store_true")
+    args = p.parse_args(argv)
+    if jax.default_backend() == "cpu" and "fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+        print("note: on a CPU set XLA_FLAGS=--xla_cpu_use_fusion_emitters=false", file=sys.stderr)
+    try:
+        if args.num < 1 or args.batch < 1:
+            raise ValueError("--num and --batch must be >= 1")
+        if os.path.exists(args.out) and not args.overwrite:
+            raise FileExistsError(f"{args.out} exists; pass --overwrite to replace it")
+        import tasks  # noqa: PLC0415 (the CLI is the composition root; rgen_jax never imports tasks)
+
+        probe = tasks.make(args.task, args.variant)
+        config = EnvConfig(horizon=probe.horizon, cameras=probe.cameras, terminate_on_success=False)
+        task = tasks.make(args.task, args.variant, env_config=config)
+        task.demonstrator()  # fail early if the task has none
+    except (ValueError, FileExistsError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    demos, attempts, n_success, n_unstable = collect(
+        task, args.num, args.batch, args.seed, args.max_attempts
+    )
+    wall = time.perf_counter() - t0
+    if len(demos) < args.num:
+        print(
+            f"error: only {len(demos)} of {args.num} demos succeeded in {attempts} attempts",
+            file=sys.stderr,
+        )
+        return 1
+    m = task.model
+    env_args = {
+        "task": task.name,
+        "variant": task.variant,
+        "horizon": task.horizon,
+        "cameras": list(task.cameras),
+        "image_size": [config.render.height, config.render.width],
+        "objects": list(task.objects),
+        "stages": [
+            {
+                "name": s.name,
+                "reference_object": s.reference_object,
+                "offset": list(s.offset),
+                "has_termination": s.termination is not None,
+            }
+            for s in task.stages()
+        ],
+        "sim": {
+            "timestep": float(m.opt.timestep),
+            "n_substeps": config.n_substeps,
+            "solver_iterations": int(m.opt.iterations),
+            "cone": "elliptic" if int(m.opt.cone) == 1 else "pyramidal",
+            "impratio": float(m.opt.impratio),
+        },
+        "collection": {
+            "attempts": attempts,
+            "successes": n_success,
+            "unstable": n_unstable,
+            "seed": args.seed,
+            "wall_s": wall,
+        },
+    }
+    hdf5.write_demos(args.out, demos, env_args, overwrite=args.overwrite)
+    print(
+        json.dumps(
+            {
+                "out": args.out,
+                "demos": len(demos),
+                "attempts": attempts,
+                "success_rate": n_success / attempts,
+                "wall_s": round(wall, 1),
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

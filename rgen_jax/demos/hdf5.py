@@ -1,0 +1,152 @@
+"""robomimic-format HDF5 demonstrations: write atomically, read back, validate with clear errors.
+
+Layout (robomimic + MimicGen's datagen_info):
+  data.attrs["env_args"]    JSON: task, variant, simulator settings
+  data.attrs["total"]       total number of samples
+  data/demo_<k>.attrs["num_samples"] = T
+  data/demo_<k>/actions                     (T, 7)  OSC_POSE actions
+  data/demo_<k>/states                      (T, nq + nv) flattened qpos, qvel
+  data/demo_<k>/obs/<key>                   (T, ...) robomimic observation keys
+  data/demo_<k>/datagen_info/eef_pose       (T, 4, 4) grip_site pose, world frame
+  data/demo_<k>/datagen_info/object_poses/<name>          (T, 4, 4)
+  data/demo_<k>/datagen_info/gripper_action               (T, 1)
+  data/demo_<k>/datagen_info/subtask_term_signals/<name>  (T,) 0/1
+"""
+
+import json
+import os
+import pathlib
+
+import h5py
+import numpy as np
+
+REQUIRED_ENV_ARGS = ("task", "variant")
+
+
+class DatasetError(ValueError):
+    """A demonstration file that is missing, truncated or laid out wrongly."""
+
+
+def write_demos(
+    path: str | pathlib.Path, demos: list[dict], env_args: dict, overwrite: bool = False
+) -> pathlib.Path:
+    """Write demos (each a dict with actions, states, obs, datagen_info) to `path`.
+
+    The file is written under a temporary name and renamed, so a killed writer never leaves a
+    half-written file at `path`. An existing `path` is kept unless `overwrite`.
+    """
+    path = pathlib.Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True (--overwrite) to replace it")
+    missing = [k for k in REQUIRED_ENV_ARGS if k not in env_args]
+    if missing:
+        raise ValueError(f"env_args lacks {missing}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    total = 0
+    with h5py.File(tmp, "w") as f:
+        data = f.create_group("data")
+        for k, demo in enumerate(demos):
+            g = data.create_group(f"demo_{k}")
+            n = len(demo["actions"])
+            g.attrs["num_samples"] = n
+            total += n
+            g.create_dataset("actions", data=np.asarray(demo["actions"], np.float32))
+            g.create_dataset("states", data=np.asarray(demo["states"], np.float32))
+            for key, value in demo["obs"].items():
+                arr = np.asarray(value)
+                kw = {"compression": "gzip", "compression_opts": 4} if arr.ndim == 4 else {}
+                g.create_dataset(f"obs/{key}", data=arr, **kw)
+            info = demo["datagen_info"]
+            g.create_dataset("datagen_info/eef_pose", data=np.asarray(info["eef_pose"]))
+            g.create_dataset("datagen_info/gripper_action", data=np.asarray(info["gripper_action"]))
+            for name, pose in info["object_poses"].items():
+                g.create_dataset(f"datagen_info/object_poses/{name}", data=np.asarray(pose))
+            for name, sig in info["subtask_term_signals"].items():
+                g.create_dataset(
+                    f"datagen_info/subtask_term_signals/{name}", data=np.asarray(sig, np.int64)
+                )
+        data.attrs["total"] = total
+        data.attrs["env_args"] = json.dumps(env_args)
+    os.replace(tmp, path)
+    return path
+
+
+def _require(group, key, where):
+    if key not in group:
+        raise DatasetError(f"{where}: missing '{key}'")
+    return group[key]
+
+
+def validate(path: str | pathlib.Path) -> dict:
+    """Check layout and shapes; return env_args. Raises DatasetError naming the first problem."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as err:
+        raise DatasetError(
+            f"{path}: not a readable HDF5 file (truncated or not HDF5?): {err}"
+        ) from err
+    with f:
+        data = _require(f, "data", str(path))
+        if "env_args" not in data.attrs:
+            raise DatasetError(f"{path}: data.attrs has no 'env_args'")
+        try:
+            env_args = json.loads(data.attrs["env_args"])
+        except json.JSONDecodeError as err:
+            raise DatasetError(f"{path}: data.attrs['env_args'] is not JSON: {err}") from err
+        for key in REQUIRED_ENV_ARGS:
+            if key not in env_args:
+                raise DatasetError(f"{path}: env_args lacks '{key}'")
+        demos = [k for k in data if k.startswith("demo_")]
+        if not demos:
+            raise DatasetError(f"{path}: no demo_<k> groups under data/")
+        for name in demos:
+            g = data[name]
+            where = f"{path}:data/{name}"
+            n = int(g.attrs.get("num_samples", -1))
+            actions = _require(g, "actions", where)
+            if actions.ndim != 2 or actions.shape[1] != 7:
+                raise DatasetError(f"{where}/actions: expected (T, 7), got {actions.shape}")
+            if n != actions.shape[0]:
+                raise DatasetError(
+                    f"{where}: num_samples {n} but actions has {actions.shape[0]} rows"
+                )
+
+            def check_len(ds, label, where=where, n=n):
+                if ds.shape[0] != n:
+                    raise DatasetError(f"{where}/{label}: {ds.shape[0]} rows, expected {n}")
+
+            check_len(_require(g, "states", where), "states")
+            obs = _require(g, "obs", where)
+            for key in obs:
+                check_len(obs[key], f"obs/{key}")
+                if key.endswith("_image") and (obs[key].ndim != 4 or obs[key].shape[-1] != 3):
+                    raise DatasetError(
+                        f"{where}/obs/{key}: expected (T, H, W, 3) images, got {obs[key].shape}"
+                    )
+            info = _require(g, "datagen_info", where)
+            eef = _require(info, "eef_pose", where + "/datagen_info")
+            check_len(eef, "datagen_info/eef_pose")
+            if eef.shape[1:] != (4, 4):
+                raise DatasetError(f"{where}/datagen_info/eef_pose: expected (T, 4, 4)")
+            check_len(_require(info, "gripper_action", where), "datagen_info/gripper_action")
+            for sub in ("object_poses", "subtask_term_signals"):
+                for key, ds in _require(info, sub, where + "/datagen_info").items():
+                    check_len(ds, f"datagen_info/{sub}/{key}")
+        return env_args
+
+
+def read_demos(path: str | pathlib.Path) -> tuple[list[dict], dict]:
+    """Validate, then load every demo into numpy arrays (same dict layout as `write_demos`)."""
+    env_args = validate(path)
+
+    def load(group):
+        return {k: load(v) if isinstance(v, h5py.Group) else v[()] for k, v in group.items()}
+
+    with h5py.File(path, "r") as f:
+        names = sorted((k for k in f["data"] if k.startswith("demo_")), key=lambda s: int(s[5:]))
+        demos = [load(f["data"][k]) for k in names]
+    return demos, env_args
