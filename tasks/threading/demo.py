@@ -14,10 +14,6 @@ HOVER, DESCEND, CLOSE, LIFT, ABOVE, PRE, INSERT, HOLD = range(8)
 _PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down)
 _SHAFT_IN_BODY = jnp.array([0.0, -0.02, 0.0])  # shaft geom centre in the needle body frame
 _TIP_TO_CENTRE = 0.06  # shaft centre to tip (m)
-# Preferred gripper x axis at insertion: robosuite's neutral wrist (world +y), tilted towards -x
-# so that a ring axis along world y (D0) does not leave the choice to rounding. Measured on CPU
-# (8 D0 episodes): tilted towards -x 8/8 succeed, towards +x 0/8 (the wrist reaches its limit).
-_NEUTRAL_X = jnp.array([-0.3, 0.954, 0.0])
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -29,6 +25,7 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
         "speed": jax.random.uniform(keys[2], (), minval=0.6, maxval=1.0),
         "standoff": jax.random.uniform(keys[3], (), minval=0.02, maxval=0.04),
         "lift_z": jax.random.uniform(keys[4], (), minval=1.03, maxval=1.07),
+        "u_sign": jnp.zeros(()),  # finger direction (+/- needle x), chosen at the first step
     }
     zero = jnp.zeros((), jnp.int32)
     return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[5])
@@ -57,12 +54,34 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     z_axis = jnp.array([0.0, 0.0, 1.0])
     rot_needle_goal = jnp.stack([jnp.cross(y_axis, z_axis), y_axis, z_axis], axis=1)
 
-    # Top-down grasp across the shaft. Of the two finger directions (+/- needle x), take the one
-    # whose gripper x axis at insertion stays nearer robosuite's neutral wrist (world +y), so the
-    # later turn to the ring does not run the wrist into its joint limits.
+    # Top-down grasp across the shaft, pads closing along +u or -u (u = needle x). The choice is
+    # made once, at the first step, by predicting joint 7 (the wrist roll, which the Panda has to
+    # spend on every gripper yaw the base joint does not supply: yaw = j1 - j7 + const) at the
+    # grasp and at the insertion, and keeping the sign whose prediction stays further inside the
+    # joint limits.
+    q = d.qpos[env.robot.arm_qpos]
     u = needle_rot[:, 0]
-    x_at_insert = rot_needle_goal @ (needle_rot.T @ u)
-    u = jnp.where(jnp.dot(x_at_insert, _NEUTRAL_X) >= 0, u, -u)
+
+    def base_yaw(point):
+        return jnp.arctan2(point[1], point[0] + 0.56)  # robot base at (-0.56, 0)
+
+    def wrap(a):
+        return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+    def worst_j7(sign):
+        uu = sign * u
+        x_ins = rot_needle_goal @ (needle_rot.T @ uu)
+        yaw_now = jnp.arctan2(eef_rot[1, 0], eef_rot[0, 0])
+        yaw_g, yaw_i = jnp.arctan2(uu[1], uu[0]), jnp.arctan2(x_ins[1], x_ins[0])
+        j1_now, j1_g, j1_i = q[0], base_yaw(needle_pos), base_yaw(ring)
+        j7_g = q[6] + (j1_g - j1_now) - wrap(yaw_g - yaw_now)
+        j7_i = j7_g + (j1_i - j1_g) - wrap(yaw_i - yaw_g)
+        return jnp.maximum(jnp.abs(j7_g), jnp.abs(j7_i))
+
+    best = jnp.where(worst_j7(1.0) <= worst_j7(-1.0), 1.0, -1.0)
+    u_sign = jnp.where(p["u_sign"] == 0, best, p["u_sign"])
+    script = script.replace(params={**p, "u_sign": u_sign})
+    u = u_sign * u
     rot_grasp = scripted.top_down_rotation(u)
     eef_in_needle = scripted.relative_transform(needle_pos, needle_rot, eef_pos, eef_rot)
 
