@@ -24,7 +24,7 @@ def test_success_on_constructed_states(task):
     env = task.make_env()
     machine = task.free_joint_qpos("coffee_machine_root")
     pod = task.free_joint_qpos("coffee_pod")
-    hinge = task._hinge_qpos
+    hinge = task.hinge_qpos
     qpos0 = np.array(task.model.qpos0)
     yaw = 2.5
     qpos0[machine : machine + 7] = [0.02, 0.15, 0.9105, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
@@ -34,7 +34,7 @@ def test_success_on_constructed_states(task):
     def check(hinge_angle, pod_offset):
         qpos = jnp.asarray(qpos0, jnp.float32).at[hinge].set(hinge_angle)
         d = mjx.kinematics(env.mjx_model, env._data0.replace(qpos=qpos))
-        holder = d.xpos[task._holder]
+        holder = d.xpos[task.holder_body]
         qpos = qpos.at[pod : pod + 3].set(holder + pod_offset)
         d = mjx.kinematics(env.mjx_model, env._data0.replace(qpos=qpos))
         return task.success(d), task.lid_closed(d), task.pod_seated(d)
@@ -78,7 +78,7 @@ def test_samplers_stay_in_range_never_overlap_and_open_the_lid(variant):
     rel = np.mod(yaw - myaw[0] + 1e-4, 2 * np.pi) - 1e-4
     assert np.all((rel >= -1e-4) & (rel <= myaw[1] - myaw[0] + 1e-4))
     np.testing.assert_allclose(qpos[:, p + 3 : p + 7], [[1, 0, 0, 0]] * 512, atol=1e-7)
-    np.testing.assert_allclose(qpos[:, task._hinge_qpos], coffee_task.LID_OPEN, atol=1e-6)
+    np.testing.assert_allclose(qpos[:, task.hinge_qpos], coffee_task.LID_OPEN, atol=1e-6)
     sep = np.linalg.norm(qpos[:, m : m + 2] - qpos[:, p : p + 2], axis=-1)
     assert np.all(sep > coffee_task.MACHINE_RADIUS + coffee_task.POD_RADIUS)
 

@@ -8,6 +8,7 @@ their first successful step) and writes the first `--num` of them; failures are 
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -18,7 +19,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgen_jax.demos import hdf5
-from rgen_jax.sim.env import EnvConfig
 
 
 def _pose_matrix(pos, rot):
@@ -116,9 +116,10 @@ def main(argv=None) -> int:
             raise FileExistsError(f"{args.out} exists; pass --overwrite to replace it")
         import tasks  # noqa: PLC0415 (the CLI is the composition root; rgen_jax never imports tasks)
 
-        probe = tasks.make(args.task, args.variant)
-        config = EnvConfig(horizon=probe.horizon, cameras=probe.cameras, terminate_on_success=False)
-        task = tasks.make(args.task, args.variant, env_config=config)
+        task = tasks.make(args.task, args.variant)
+        # Keep whole episodes: a demo is cut at its first success here, not by the env.
+        config = dataclasses.replace(task.env_config, terminate_on_success=False)
+        task.env_config = config
         task.demonstrator()  # fail early if the task has none
     except (ValueError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -43,10 +43,10 @@ class Coffee(Task):
     horizon = 400
 
     def resolve(self, model: mujoco.MjModel) -> None:
-        self._pod = model.body("coffee_pod").id
-        self._holder = model.body("coffee_machine_pod_holder_root").id
-        self._lid = model.body("coffee_machine_lid_main").id
-        self._hinge_qpos = int(model.joint("coffee_machine_lid_hinge").qposadr[0])
+        self.pod_body = model.body("coffee_pod").id
+        self.holder_body = model.body("coffee_machine_pod_holder_root").id
+        self.lid_body = model.body("coffee_machine_lid_main").id
+        self.hinge_qpos = int(model.joint("coffee_machine_lid_hinge").qposadr[0])
         self._pod_geoms = contacts.body_geom_ids(model, "coffee_pod")
 
     def placements(self) -> tuple[Placement, ...]:
@@ -69,10 +69,10 @@ class Coffee(Task):
         )
 
     def reset_joints(self, qpos: jax.Array) -> jax.Array:
-        return qpos.at[self._hinge_qpos].set(LID_OPEN)
+        return qpos.at[self.hinge_qpos].set(LID_OPEN)
 
     def hinge_angle(self, d: mjx.Data) -> jax.Array:
-        return d.qpos[self._hinge_qpos]
+        return d.qpos[self.hinge_qpos]
 
     def object_extra(self, d: mjx.Data) -> jax.Array:
         return self.hinge_angle(d)[None]
@@ -82,7 +82,7 @@ class Coffee(Task):
 
     def pod_seated(self, d: mjx.Data) -> jax.Array:
         """robosuite pod_check: centred in the holder, not below its bottom, under the lid."""
-        p, h, lid = d.xpos[self._pod], d.xpos[self._holder], d.xpos[self._lid]
+        p, h, lid = d.xpos[self.pod_body], d.xpos[self.holder_body], d.xpos[self.lid_body]
         centred = jnp.linalg.norm(p[:2] - h[:2]) <= HOLDER_OUTER_RADIUS - POD_RADIUS
         above_bottom = p[2] - POD_HALF_HEIGHT >= h[2] - HOLDER_HALF_HEIGHT
         under_lid = p[2] + POD_HALF_HEIGHT <= lid[2] - LID_HALF_HEIGHT

@@ -38,7 +38,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     needle_pos = d.xpos[task.needle_body]
     needle_rot = d.xmat[task.needle_body].reshape(3, 3)
     tripod_rot = d.xmat[task.tripod_body].reshape(3, 3)
-    ring = d.site_xpos[task._ring_center]
+    ring = d.site_xpos[task.ring_site]
     eef_pos, eef_rot = scripted.eef_pose(env, state)
 
     # Grasp: top-down, pads closing across the shaft (needle x), centred on the shaft.
@@ -92,7 +92,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     pre_pos, pre_rot = eef_for_shaft(ring - tip_dir * (_TIP_TO_CENTRE + 0.005 + p["standoff"]))
     # Alignment of the needle itself with the hole (what insertion needs, whatever the grasp
     # slipped): lateral offset of the shaft centre from the ring axis, and the shaft's tilt.
-    shaft = d.geom_xpos[task._shaft]
+    shaft = d.geom_xpos[task.shaft_geom]
     rel = tripod_rot.T @ (shaft - ring)
     lateral = jnp.linalg.norm(rel[1:])
     tilt = jnp.arccos(jnp.clip(jnp.dot(-needle_rot[:, 1], tip_dir), -1.0, 1.0))

@@ -43,8 +43,8 @@ class Threading(Task):
     cameras = ("agentview", "robot0_eye_in_hand", "sideview")
 
     def resolve(self, model: mujoco.MjModel) -> None:
-        self._shaft = int(contacts.geom_ids(model, ("needle_obj_needle",))[0])
-        self._ring_center = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ring_center")
+        self.shaft_geom = int(contacts.geom_ids(model, ("needle_obj_needle",))[0])
+        self.ring_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ring_center")
         self._needle_geoms = contacts.body_geom_ids(model, "needle_obj")
         self.needle_body = model.body("needle_obj").id
         self.tripod_body = model.body("tripod_obj").id
@@ -60,7 +60,7 @@ class Threading(Task):
 
     def shaft_to_ring(self, d: mjx.Data) -> jax.Array:
         """(3,) needle shaft centre minus ring centre, world frame (m)."""
-        return d.geom_xpos[self._shaft] - d.site_xpos[self._ring_center]
+        return d.geom_xpos[self.shaft_geom] - d.site_xpos[self.ring_site]
 
     def success(self, d: mjx.Data) -> jax.Array:
         """robosuite `_check_success`: shaft centre within 0.012 m of the ring centre (3-D)."""
