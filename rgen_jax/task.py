@@ -46,6 +46,8 @@ class Task(abc.ABC):
     Args:
       variant: reset range, one of `variants` ("D0", "D1", "D2").
       env_config: simulation settings; its horizon and cameras default to the task's.
+      scene: an MJCF to load instead of the task's own (same names; e.g. a variant with other
+        contact parameters, for a sweep).
     """
 
     name: str = ""
@@ -57,12 +59,19 @@ class Task(abc.ABC):
     cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
     variants: tuple[str, ...] = ("D0", "D1", "D2")
 
-    def __init__(self, variant: str = "D2", env_config: EnvConfig | None = None):
+    def __init__(
+        self,
+        variant: str = "D2",
+        env_config: EnvConfig | None = None,
+        scene: str | pathlib.Path | None = None,
+    ):
         if variant not in self.variants:
             raise ValueError(
                 f"{self.name}: unknown variant {variant!r}; choose from {self.variants}"
             )
         self.variant = variant
+        if scene is not None:
+            self.scene = pathlib.Path(scene)
         self.model = mujoco.MjModel.from_xml_path(str(self.scene))
         self.env_config = env_config or EnvConfig(horizon=self.horizon, cameras=self.cameras)
         self._pads = [contacts.geom_ids(self.model, (g,)) for g in PAD_GEOMS]

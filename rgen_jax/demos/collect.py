@@ -107,6 +107,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
+    # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
+    jax.config.update("jax_default_matmul_precision", "highest")
     if jax.default_backend() == "cpu" and "fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
         print("note: on a CPU set XLA_FLAGS=--xla_cpu_use_fusion_emitters=false", file=sys.stderr)
     try:

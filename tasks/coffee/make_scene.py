@@ -1,8 +1,9 @@
 """Write tasks/coffee/scene.xml (the holder's staves, the pod's rim and their contact pairs).
 
-python tasks/coffee/make_scene.py
+python tasks/coffee/make_scene.py [--pad-pair 'solref="0.004 1" ...' --out OTHER.xml]
 """
 
+import argparse
 import math
 import pathlib
 
@@ -10,11 +11,14 @@ N_STAVES = 16  # staves of the pod holder (robosuite: 64)
 R_IN = 0.025  # holder inner radius (robosuite)
 T = 0.00225  # stave half thickness (radial)
 HALF_TAN = R_IN * math.tan(math.pi / N_STAVES) + 0.0006  # closes the gaps between staves
+# Pad-pod contacts: the 6.7 g pod squeezed by the default (0.02 s) pair solref sinks 6 mm into the
+# pads and squirts out; stiffer contacts hold it, torsional friction (condim 4) keeps it upright.
+PAD_PAIR = 'condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"'
 N_RIM = 8  # spheres of the pod rim
 R_RIM, RIM_SPHERE, RIM_Z = 0.0218, 0.0025, 0.0214  # outer reach 0.0243 (robosuite's rim)
 
 
-def scene() -> str:
+def scene(pad_pair: str = PAD_PAIR) -> str:
     staves = []
     for i in range(N_STAVES):
         a = 2 * math.pi * i / N_STAVES
@@ -37,9 +41,13 @@ def scene() -> str:
             stave = f"coffee_machine_pod_holder_stave_{j}"
             pairs.append(f'    <pair geom1="coffee_pod_rim_{i}" geom2="{stave}"/>')
         pairs.append(f'    <pair geom1="coffee_pod_rim_{i}" geom2="coffee_machine_lid_main"/>')
+    for j in range(N_STAVES):
+        pairs.append(
+            f'    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_{j}"/>'
+        )
     for g in ["coffee_pod_body"] + [f"coffee_pod_rim_{i}" for i in range(0, N_RIM, 2)]:
         for f in ["finger1_pad_collision", "finger2_pad_collision"]:
-            pairs.append(f'    <pair geom1="{g}" geom2="{f}"/>')
+            pairs.append(f'    <pair geom1="{g}" geom2="{f}" {pad_pair}/>')
     template = (pathlib.Path(__file__).parent / "scene.xml.in").read_text()
     return (
         template.replace("@N_STAVES@", str(N_STAVES))
@@ -51,6 +59,10 @@ def scene() -> str:
 
 
 if __name__ == "__main__":
-    out = pathlib.Path(__file__).parent / "scene.xml"
-    out.write_text(scene())
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--pad-pair", default=PAD_PAIR, help="attributes of the pad-pod <pair>s")
+    p.add_argument("--out", default=str(pathlib.Path(__file__).parent / "scene.xml"))
+    args = p.parse_args()
+    out = pathlib.Path(args.out)
+    out.write_text(scene(args.pad_pair))
     print(out)

@@ -6,7 +6,8 @@
   - pod density 170 so the prism + rim weigh robosuite's 6.7 g;
   - pod: a square-prism core (flat bottom, half-diagonal 0.0205 = the frustum's bottom radius,
     half-height 0.023103) and a rim of 8 spheres reaching radius 0.0243 at z 0.019-0.024;
-    only the rim meets the holder walls, so the holder's fit is robosuite's;
+    only the rim meets the holder walls, so the holder's fit is robosuite's, and an undrawn
+    sphere of the frustum's radius keeps the lower body centred (4.5 mm play);
   - pod holder: 16 box staves (robosuite: 64) whose inner faces sit at radius 0.025, keeping the
     0.7 mm radial clearance to the rim at every stave centre (1.2 mm at the stave joints), and a
     box floor with its top at holder z -0.016;
@@ -18,6 +19,8 @@
 <mujoco model="coffee">
   <include file="../common/arena.xml"/>
   <include file="../common/panda.xml"/>
+  <!-- 10 solver iterations: at the arena's 4 the light pod gains energy in the pinch. -->
+  <option iterations="10"/>
   <custom>
     <numeric name="max_contact_points" data="40"/>
   </custom>
@@ -81,6 +84,10 @@
     <body name="coffee_pod" pos="-0.1 -0.2 0.8231">
       <freejoint name="coffee_pod_joint"/>
       <geom class="pod" name="coffee_pod_body" type="box" size="0.0145 0.0145 0.023103"/>
+      <!-- Undrawn, massless: keeps the pod's body centred in the holder (the box core meets
+           only the table, floor, pads and lid; the frustum's radius at mid-height is 0.0217). -->
+      <geom class="pod" name="coffee_pod_centre" type="sphere" size="0.0205" mass="0.00001"
+            rgba="0 0 0 0" group="3"/>
       <geom class="pod" name="coffee_pod_rim_0" type="sphere" size="0.0025" pos="0.02014 0.00834 0.0214"/>
       <geom class="pod" name="coffee_pod_rim_1" type="sphere" size="0.0025" pos="0.00834 0.02014 0.0214"/>
       <geom class="pod" name="coffee_pod_rim_2" type="sphere" size="0.0025" pos="-0.00834 0.02014 0.0214"/>
@@ -235,16 +242,32 @@
     <pair geom1="coffee_pod_rim_7" geom2="coffee_machine_pod_holder_stave_14"/>
     <pair geom1="coffee_pod_rim_7" geom2="coffee_machine_pod_holder_stave_15"/>
     <pair geom1="coffee_pod_rim_7" geom2="coffee_machine_lid_main"/>
-    <pair geom1="coffee_pod_body" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_pod_body" geom2="finger2_pad_collision"/>
-    <pair geom1="coffee_pod_rim_0" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_pod_rim_0" geom2="finger2_pad_collision"/>
-    <pair geom1="coffee_pod_rim_2" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_pod_rim_2" geom2="finger2_pad_collision"/>
-    <pair geom1="coffee_pod_rim_4" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision"/>
-    <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_0"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_1"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_2"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_3"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_4"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_5"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_6"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_7"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_8"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_9"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_10"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_11"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_12"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_13"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_14"/>
+    <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_15"/>
+    <pair geom1="coffee_pod_body" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_body" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_0" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_0" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_2" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_2" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_4" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger1_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger2_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger1_pad_collision"/>

@@ -46,6 +46,7 @@ class Coffee(Task):
         self.pod_body = model.body("coffee_pod").id
         self.holder_body = model.body("coffee_machine_pod_holder_root").id
         self.lid_body = model.body("coffee_machine_lid_main").id
+        self.machine_body = model.body("coffee_machine_root").id
         self.hinge_qpos = int(model.joint("coffee_machine_lid_hinge").qposadr[0])
         self._pod_geoms = contacts.body_geom_ids(model, "coffee_pod")
 
@@ -93,6 +94,13 @@ class Coffee(Task):
 
     def pod_grasped(self, d: mjx.Data) -> jax.Array:
         return self.grasped(d, self._pod_geoms)
+
+    def demonstrator(self):
+        from tasks.coffee import demo  # noqa: PLC0415 (demo reads this task's attributes)
+
+        return demo.init_script, lambda env, script, state: demo.script_step(
+            self, env, script, state
+        )
 
     def stages(self) -> tuple[Stage, ...]:
         return (

@@ -1,0 +1,150 @@
+"""Scripted Coffee demonstrator: grasp the pod from above, lower it into the holder, let go, then
+reach over the open lid and push it shut from behind.
+
+Reads privileged object poses; runs under `vmap`. Per-episode variety: hover height, grasp
+height on the pod, speed, carrying height, where along the lid it pushes, and random pauses.
+
+The lid is pushed on its top face (which faces backwards while the lid stands open at 2pi/3),
+at a point that leads the measured hinge angle, so the push follows the lid down its arc; past
+vertical, gravity helps. Pad/holder contacts are not modelled (tasks/coffee/scene.xml has no such
+pairs), so the pod is carried nearly to its seat before it is released.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from rgen_jax.demos import scripted
+from rgen_jax.sim.env import Env, State
+
+(
+    HOVER,
+    DESCEND,
+    GRASP,
+    LIFT,
+    ABOVE,
+    ALIGN,
+    LOWER,
+    RELEASE,
+    RETREAT,
+    OVER,
+    BEHIND,
+    PUSH,
+    PRESS,
+) = range(13)
+_PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down)
+_SEATED_DZ = 0.0071  # pod centre above the holder centre when the pod rests on the floor
+_HINGE = jnp.array([0.0, 0.0605, 0.106])  # lid hinge axis point, machine frame
+_LID_LENGTH = 0.088
+_LID_HALF_THICK = 0.0095
+
+
+def init_script(rng: jax.Array) -> scripted.ScriptState:
+    """Per-episode random parameters of the demonstrator."""
+    keys = jax.random.split(rng, 7)
+    params = {
+        "hover_dz": jax.random.uniform(keys[0], (), minval=0.04, maxval=0.08),
+        "grasp_dz": jax.random.uniform(keys[1], (), minval=0.0, maxval=0.005),
+        "speed": jax.random.uniform(keys[2], (), minval=0.6, maxval=1.0),
+        "carry_dz": jax.random.uniform(keys[3], (), minval=0.02, maxval=0.04),
+        "push_r": jax.random.uniform(keys[4], (), minval=0.06, maxval=0.08),
+        "release_dz": jax.random.uniform(keys[5], (), minval=0.001, maxval=0.003),
+    }
+    zero = jnp.zeros((), jnp.int32)
+    return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[6])
+
+
+def _lid_point(machine_pos, machine_rot, r, angle, n):
+    """World point at distance r from the hinge along the lid at `angle`, n off its top face."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    local = _HINGE + r * jnp.array([0.0, c, s]) + n * jnp.array([0.0, -s, c])
+    return machine_pos + machine_rot @ local
+
+
+def script_step(task, env: Env, script: scripted.ScriptState, state: State):
+    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+    d = state.data
+    p = script.params
+    pod = d.xpos[task.pod_body]
+    pod_rot = d.xmat[task.pod_body].reshape(3, 3)
+    holder = d.xpos[task.holder_body]
+    machine_pos = d.xpos[task.machine_body]
+    machine_rot = d.xmat[task.machine_body].reshape(3, 3)
+    hinge = task.hinge_angle(d)
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
+
+    # Grasp: top-down, pads closing across the pod's core along its x or y, whichever needs the
+    # smaller wrist turn (the pod is nearly round, so either holds it).
+    cand_x, cand_y = pod_rot[:, 0], pod_rot[:, 1]
+    axis = jnp.where(
+        jnp.abs(jnp.dot(cand_x, eef_rot[:, 0])) >= jnp.abs(jnp.dot(cand_y, eef_rot[:, 0])),
+        cand_x,
+        cand_y,
+    )
+    rot_grasp = scripted.top_down_rotation(axis, prefer_x=eef_rot[:, 0])
+    grasp = pod + jnp.array([0.0, 0.0, p["grasp_dz"] - _PAD_ABOVE_SITE])
+
+    # Carrying: turn the pads parallel to the lid hinge (the long hand then clears the open lid)
+    # and servo the pod itself, wherever it sits in the hand, over the holder and down.
+    rot_carry = scripted.top_down_rotation(machine_rot[:, 0], prefer_x=eef_rot[:, 0])
+    eef_from_pod = eef_pos - pod  # eef target = pod target + this
+    holder_top = holder[2] + 0.028
+    carry_z = holder_top + 0.0231 + p["carry_dz"]
+    lateral = (holder - pod).at[2].set(0.0)
+    aligned = jnp.linalg.norm(lateral) < 0.001
+    above_pos = jnp.array([holder[0], holder[1], carry_z]) + eef_from_pod
+    align_pos = eef_pos + lateral + jnp.array([0.0, 0.0, carry_z - pod[2]])
+    seat_z = holder[2] + _SEATED_DZ + p["release_dz"]
+    down = jnp.clip(seat_z - pod[2], -0.015, 0.0)
+    lower_pos = eef_pos + lateral + jnp.array([0.0, 0.0, down])
+
+    # Lid: over its tip, down behind its top face, then push along its arc.
+    rot_push = scripted.top_down_rotation(machine_rot[:, 0], prefer_x=eef_rot[:, 0])
+    clear = _LID_HALF_THICK + 0.035
+    over_pos = _lid_point(machine_pos, machine_rot, _LID_LENGTH + 0.035, hinge, 0.0)
+    over_pos = over_pos.at[2].set(jnp.maximum(over_pos[2], holder_top + 0.12))
+    behind_pos = _lid_point(machine_pos, machine_rot, p["push_r"], hinge, clear)
+    lead = jnp.maximum(hinge - 0.35, -0.05)
+    push_pos = _lid_point(machine_pos, machine_rot, p["push_r"], lead, _LID_HALF_THICK + 0.004)
+    press_pos = _lid_point(machine_pos, machine_rot, p["push_r"], -0.03, _LID_HALF_THICK + 0.004)
+    retreat_pos = jnp.array([eef_pos[0], eef_pos[1], holder_top + 0.12])
+
+    targets = [
+        (grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0),  # HOVER
+        (grasp, rot_grasp, -1.0),  # DESCEND
+        (grasp, rot_grasp, 1.0),  # GRASP
+        (eef_pos.at[2].set(carry_z + 0.03 + eef_from_pod[2]), rot_grasp, 1.0),  # LIFT
+        (above_pos, rot_carry, 1.0),  # ABOVE
+        (align_pos, rot_carry, 1.0),  # ALIGN
+        (lower_pos, rot_carry, 1.0),  # LOWER
+        (eef_pos, eef_rot, -1.0),  # RELEASE
+        (retreat_pos, eef_rot, -1.0),  # RETREAT
+        (over_pos, rot_push, 1.0),  # OVER
+        (behind_pos, rot_push, 1.0),  # BEHIND
+        (push_pos, rot_push, 1.0),  # PUSH
+        (press_pos, rot_push, 1.0),  # PRESS
+    ]
+    phase = jnp.clip(script.phase, 0, PRESS)
+    pos_t = jnp.stack([t[0] for t in targets])[phase]
+    rot_t = jnp.stack([t[1] for t in targets])[phase]
+    grip = jnp.array([t[2] for t in targets])[phase]
+    speed = jnp.where(phase == ALIGN, 0.25, p["speed"])
+    speed = jnp.where(phase == LOWER, 0.4, speed)
+    speed = jnp.where(phase == PUSH, 0.5, speed)
+    speed = jnp.where(script.pause > 0, 0.0, speed)
+    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
+    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
+
+    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
+    #                   HOV    DESC   GRSP LIFT   ABOVE  ALIGN LOWER REL  RETR  OVER  BEH   PUSH PRESS
+    tol_pos = jnp.array([0.01, 0.003, 0.0, 0.015, 0.008, 0.0, 0.0, 0.0, 0.02, 0.02, 0.01, 0.0, 0.0])
+    tol_rot = jnp.array([0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 1.0, 0.15, 0.1, 0.0, 0.0])
+    timeout = jnp.array([60, 40, 8, 40, 60, 30, 50, 15, 30, 50, 40, 80, 10**6])
+    reached = (pos_err < tol_pos[phase]) & (rot_err < tol_rot[phase])
+    reached = jnp.where(phase == ALIGN, aligned, reached)
+    reached = jnp.where(phase == LOWER, (pod[2] <= seat_z + 0.001) & aligned, reached)
+    reached = jnp.where(phase == PUSH, task.lid_closed(d), reached)
+    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.025  # pads clear of the pod
+    reached = jnp.where(phase == RELEASE, opened, reached)
+    reached = jnp.where(phase == GRASP, False, reached)
+    script = scripted.advance(script, reached, timeout[phase], max_pause=3)
+    return action, script
