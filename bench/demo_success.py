@@ -48,9 +48,7 @@ def make_eval(task, env):
             "stages": jnp.zeros((len(stages),), bool),
             "unstable": jnp.zeros((), bool),
         }
-        (_, script, hit), _ = jax.lax.scan(
-            body, (state, script, hit0), None, length=task.horizon
-        )
+        (_, script, hit), _ = jax.lax.scan(body, (state, script, hit0), None, length=task.horizon)
         return hit, script.phase
 
     return jax.jit(jax.vmap(episode))
@@ -87,7 +85,8 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None):
         },
         "unstable_rate": float(np.asarray(hit["unstable"]).mean()),
         "failed_final_phase": {
-            str(int(k)): int(v) for k, v in zip(*np.unique(failed_phase, return_counts=True))
+            str(int(k)): int(v)
+            for k, v in zip(*np.unique(failed_phase, return_counts=True), strict=True)
         },
         "sim": {
             "timestep": config.timestep or float(m.opt.timestep),

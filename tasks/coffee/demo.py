@@ -135,7 +135,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
 
     pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
-    #                   HOV    DESC   GRSP LIFT   ABOVE  ALIGN LOWER REL  RETR  OVER  BEH   PUSH PRESS
+    # Per phase: HOVER DESCEND GRASP LIFT ABOVE ALIGN LOWER RELEASE RETREAT OVER BEHIND PUSH PRESS.
     tol_pos = jnp.array([0.01, 0.003, 0.0, 0.015, 0.008, 0.0, 0.0, 0.0, 0.02, 0.02, 0.01, 0.0, 0.0])
     tol_rot = jnp.array([0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 1.0, 0.15, 0.1, 0.0, 0.0])
     timeout = jnp.array([60, 40, 8, 40, 60, 30, 50, 15, 30, 50, 40, 80, 10**6])
