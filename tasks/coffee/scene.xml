@@ -19,8 +19,9 @@
 <mujoco model="coffee">
   <include file="../common/arena.xml"/>
   <include file="../common/panda.xml"/>
-  <!-- 10 solver iterations: at the arena's 4 the light pod gains energy in the pinch. -->
-  <option iterations="10"/>
+  <!-- 10 solver iterations and impratio 1 (arena: 4 and 20): with impratio 20 the 6.7 g pod
+       held in the pinch now and then blows up (about 1 in 2 episodes on the CPU); at 1 it did not. -->
+  <option iterations="10" impratio="1"/>
   <custom>
     <numeric name="max_contact_points" data="40"/>
   </custom>

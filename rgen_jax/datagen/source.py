@@ -1,0 +1,187 @@
+"""Source demos as stage segments on the device, and the object-centric transform (MimicGen).
+
+A source demo is split into its task's stages at the first 0->1 edge of each non-final stage's
+termination signal plus a random offset in that stage's range (the final stage runs to the end).
+Each segment keeps, per step, the controller's target pose of grip_site (what the OSC was asked
+to reach: the recorded pose moved by the recorded delta action) and the gripper command, and the
+pose of the stage's reference object at the segment's first step. For a new scene the segment is
+carried along with the object:
+
+    T_world_eef_new = T_world_obj_new @ inv(T_world_obj_src) @ T_world_eef_src.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from rgen_jax import geometry
+
+
+@struct.dataclass
+class SourceSegments:
+    """Every source demo's stage segments, padded to one length.
+
+    Attributes:
+      T_world_eef: (S, K, L, 4, 4) grip_site target pose of source s, stage k, step l.
+      gripper: (S, K, L) gripper command (-1 open, +1 closed) at each step.
+      length: (S, K) int32 number of valid steps of each segment (>= 1).
+      T_world_obj: (S, K, 4, 4) pose of the stage's reference object at the segment's start.
+      start: (S, K) int32 index of the segment's first step in its source demo.
+    """
+
+    T_world_eef: jax.Array
+    gripper: jax.Array
+    length: jax.Array
+    T_world_obj: jax.Array
+    start: jax.Array
+
+
+def stage_bounds(
+    signals: list[np.ndarray | None],
+    offsets: list[tuple[int, int]],
+    n_steps: int,
+    rng: np.random.Generator,
+) -> list[tuple[int, int]]:
+    """[start, end) of each stage of one demo.
+
+    Args:
+      signals: per stage its (T,) termination signal, None for the final stage.
+      offsets: per stage the (lo, hi) inclusive range of the random offset after the signal edge.
+      n_steps: T, the demo's length.
+
+    Raises:
+      ValueError: a non-final stage's signal never rises, or the stages do not fit in order.
+    """
+    bounds, start = [], 0
+    for k, (sig, (lo, hi)) in enumerate(zip(signals, offsets, strict=True)):
+        if k == len(signals) - 1:
+            end = n_steps
+        else:
+            if sig is None:
+                raise ValueError(f"stage {k} is not the last stage but has no termination signal")
+            s = np.asarray(sig).astype(bool).reshape(-1)
+            rises = np.flatnonzero(s & ~np.concatenate([[False], s[:-1]]))
+            rises = rises[rises > start]
+            if len(rises) == 0:
+                raise ValueError(f"stage {k}'s termination signal never rises after step {start}")
+            end = int(rises[0]) + int(rng.integers(lo, hi + 1))
+            end = min(max(end, start + 1), n_steps - 1)
+        if end <= start:
+            raise ValueError(f"stage {k} would be empty (start {start}, end {end})")
+        bounds.append((start, end))
+        start = end
+    return bounds
+
+
+def target_poses(eef_pose: np.ndarray, actions: np.ndarray, max_dpos: float, max_drot: float):
+    """(T, 4, 4) controller targets: the recorded pose moved by the recorded delta action.
+
+    The inverse of `controller.target_pose_to_action` (robosuite OSC `set_goal`, delta mode).
+    """
+    a = np.clip(actions, -1.0, 1.0)
+    rot = np.asarray(jax.vmap(geometry.axis_angle_to_mat)(jnp.asarray(a[:, 3:6] * max_drot)))
+    out = np.array(eef_pose, dtype=np.float64)
+    out[:, :3, 3] = eef_pose[:, :3, 3] + a[:, :3] * max_dpos
+    out[:, :3, :3] = rot @ eef_pose[:, :3, :3]
+    return out
+
+
+def build_sources(
+    demos: list[dict],
+    stages,
+    max_dpos: float,
+    max_drot: float,
+    rng: np.random.Generator,
+) -> SourceSegments:
+    """Split every demo (robomimic dict from `demos.hdf5.read_demos`) into padded segments.
+
+    Args:
+      stages: the task's `Stage`s (name, reference_object, offset).
+    """
+    if not demos:
+        raise ValueError("no source demos")
+    segs = []
+    for i, demo in enumerate(demos):
+        info = demo["datagen_info"]
+        n = len(demo["actions"])
+        signals = [
+            np.asarray(info["subtask_term_signals"][s.name]) if k < len(stages) - 1 else None
+            for k, s in enumerate(stages)
+        ]
+        try:
+            bounds = stage_bounds(signals, [s.offset for s in stages], n, rng)
+        except ValueError as err:
+            raise ValueError(f"source demo {i}: {err}") from err
+        targets = target_poses(np.asarray(info["eef_pose"]), demo["actions"], max_dpos, max_drot)
+        grip = np.sign(np.asarray(demo["actions"])[:, -1])
+        per_stage = []
+        for s, (a, b) in zip(stages, bounds, strict=True):
+            obj = np.asarray(info["object_poses"][s.reference_object])
+            per_stage.append((targets[a:b], grip[a:b], obj[a], a))
+        segs.append(per_stage)
+    n_src, n_stage = len(segs), len(stages)
+    max_len = max(len(seg[0]) for per in segs for seg in per)
+    eef = np.tile(np.eye(4), (n_src, n_stage, max_len, 1, 1))
+    grip = np.zeros((n_src, n_stage, max_len))
+    length = np.zeros((n_src, n_stage), np.int32)
+    obj = np.zeros((n_src, n_stage, 4, 4))
+    start = np.zeros((n_src, n_stage), np.int32)
+    for i, per in enumerate(segs):
+        for k, (t, g, o, a) in enumerate(per):
+            n = len(t)
+            eef[i, k, :n], grip[i, k, :n], length[i, k] = t, g, n
+            eef[i, k, n:], grip[i, k, n:] = t[-1], g[-1]  # pad by holding the last target
+            obj[i, k], start[i, k] = o, a
+    f32 = jnp.float32
+    return SourceSegments(
+        T_world_eef=jnp.asarray(eef, f32),
+        gripper=jnp.asarray(grip, f32),
+        length=jnp.asarray(length),
+        T_world_obj=jnp.asarray(obj, f32),
+        start=jnp.asarray(start),
+    )
+
+
+def pose_inv(T: jax.Array) -> jax.Array:
+    """Inverse of a (..., 4, 4) rigid transform."""
+    rot_t = jnp.swapaxes(T[..., :3, :3], -1, -2)
+    pos = -(rot_t @ T[..., :3, 3:])[..., 0]
+    out = jnp.zeros_like(T).at[..., :3, :3].set(rot_t).at[..., :3, 3].set(pos)
+    return out.at[..., 3, 3].set(1.0)
+
+
+def transform_to_object(
+    T_world_eef_src: jax.Array, T_world_obj_src: jax.Array, T_world_obj_new: jax.Array
+) -> jax.Array:
+    """Carry (..., 4, 4) eef poses along with their reference object (see the module docstring)."""
+    return T_world_obj_new @ pose_inv(T_world_obj_src) @ T_world_eef_src
+
+
+def pose_distance(T_a: jax.Array, T_b: jax.Array) -> jax.Array:
+    """MimicGen's nearest-object distance: position L2 (m) + rotation angle (rad), weights 1, 1."""
+    dpos = jnp.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
+    rel = jnp.swapaxes(T_a[..., :3, :3], -1, -2) @ T_b[..., :3, :3]
+    cos = jnp.clip((jnp.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return dpos + jnp.arccos(cos)
+
+
+def select_source(
+    rng: jax.Array, T_world_obj_src: jax.Array, T_world_obj_now: jax.Array, strategy: str, k: int
+) -> jax.Array:
+    """Index of the source demo to use for one stage.
+
+    Args:
+      T_world_obj_src: (S, 4, 4) each source's reference-object pose at this stage's start.
+      T_world_obj_now: (4, 4) the reference object's pose now.
+      strategy: "random" (uniform) or "nearest" (uniform among the k nearest by `pose_distance`).
+    """
+    n_src = T_world_obj_src.shape[0]
+    if strategy == "random":
+        return jax.random.randint(rng, (), 0, n_src)
+    if strategy != "nearest":
+        raise ValueError(f"unknown source selection {strategy!r}; use 'random' or 'nearest'")
+    k = min(k, n_src)
+    dist = pose_distance(T_world_obj_src, T_world_obj_now[None])
+    nearest = jnp.argsort(dist)[:k]
+    return nearest[jax.random.randint(rng, (), 0, k)]
