@@ -25,18 +25,33 @@ def _pose_matrix(pos, rot):
     return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
 
 
-def make_episode_fn(task, env):
-    """jit(vmap) of one scripted episode: per-step records of everything a dataset stores."""
-    init_script, script_step = task.demonstrator()
+def make_episode_fn(task, env, policy=None):
+    """jit(vmap) of one episode: per-step records of everything a dataset stores.
+
+    Args:
+      policy: `(init(rng, state) -> carry, step(carry, state) -> (action, carry))`; by default
+        the task's scripted demonstrator.
+
+    Returns:
+      `episode(keys (B, 2)) -> (records, success (B, T), unstable (B, T))`.
+    """
+    if policy is None:
+        init_script, script_step = task.demonstrator()
+        policy = (
+            lambda rng, state: init_script(rng),
+            lambda script, state: script_step(env, script, state),
+        )
+    policy_init, policy_step = policy
     stages = task.stages()
 
     def episode(rng):
         rng_env, rng_script = jax.random.split(rng)
-        state, script = env.reset(rng_env), init_script(rng_script)
+        state = env.reset(rng_env)
+        script = policy_init(rng_script, state)
 
         def body(carry, _):
             state, script = carry
-            action, script = script_step(env, script, state)
+            action, script = policy_step(script, state)
             d = state.data
             eef = _pose_matrix(
                 d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)

@@ -1,0 +1,1 @@
+"""Data generation: source segments, the object-centric transform, batched MimicGen replay."""

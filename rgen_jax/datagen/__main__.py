@@ -1,0 +1,223 @@
+"""Generate a large dataset from a few source demos (MimicGen mode), batched on one accelerator.
+
+  python -m rgen_jax.datagen --task threading --source S.hdf5 --num 1000 --variant D2 \\
+      --mode mimicgen --out G.hdf5
+
+Attempts run `--batch` at a time as one jitted `vmap(scan)`; the successful episodes (cut at
+their first successful step) of each batch are written at once to `G.hdf5.parts/`, so a killed
+run resumes where it stopped (`--resume`, the default when the parts folder exists) and never
+leaves a broken file. When `--num` demos exist they are merged into `G.hdf5` (written under a
+temporary name, then renamed) and the statistics are written to `G.stats.json`.
+
+Generated demos store states, actions, low-dimensional observations and datagen_info; camera
+images are not stored (render them from the states with `rgen_jax.sim.render` when needed).
+"""
+
+import argparse
+import dataclasses
+import json
+import os
+import pathlib
+import sys
+import time
+
+import h5py
+import jax
+import numpy as np
+import tqdm
+
+from rgen_jax.datagen import mimicgen
+from rgen_jax.datagen import source as src_lib
+from rgen_jax.demos import collect, hdf5
+
+
+def _read_part(path: pathlib.Path) -> tuple[list[dict], dict]:
+    with h5py.File(path, "r") as f:
+        env_args = json.loads(f["data"].attrs["env_args"])
+        has_demos = any(k.startswith("demo_") for k in f["data"])
+    return (hdf5.read_demos(path)[0] if has_demos else []), env_args
+
+
+def _stage_hits(task, records, success) -> np.ndarray:
+    """(B, K) whether each stage's termination (the last: task success) was reached."""
+    signals = records["datagen_info"]["subtask_term_signals"]
+    hits = [np.asarray(signals[s.name]).any(axis=1) for s in task.stages()[:-1]]
+    hits.append(np.asarray(success).any(axis=1))
+    return np.stack(hits, axis=1)
+
+
+def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dict:
+    """Run batches into `parts/` until `args.num` kept demos; returns the summed statistics."""
+    env = task.make_env()
+    ref_bodies = tuple(task.model.body(s.reference_object).id for s in task.stages())
+    replay = mimicgen.MimicGenReplay(env, ref_bodies, sources, config)
+    episode = collect.make_episode_fn(task, env, policy=(replay.init, replay.step))
+    parts.mkdir(parents=True, exist_ok=True)
+    stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
+    stage_hits = np.zeros(len(task.stages()), np.int64)
+    done = sorted(parts.glob("batch_*.hdf5"))
+    for path in done:
+        _, part_args = _read_part(path)
+        b = part_args["batch_stats"]
+        for key in ("attempts", "successes", "unstable", "kept", "wall_s"):
+            stats[key] += b[key]
+        stage_hits += np.asarray(b["stage_hits"], np.int64)
+    if done:
+        log(f"resuming: {len(done)} batches, {stats['kept']} demos kept so far")
+    bar = tqdm.tqdm(total=args.num, initial=min(stats["kept"], args.num), desc="demos", unit="demo")
+    batch_idx = len(done)
+    while stats["kept"] < args.num and stats["attempts"] < args.max_attempts:
+        keys = jax.random.split(
+            jax.random.fold_in(jax.random.PRNGKey(args.seed), batch_idx), args.batch
+        )
+        t0 = time.perf_counter()
+        records, success, unstable = jax.device_get(episode(keys))
+        wall = time.perf_counter() - t0
+        success, unstable = np.asarray(success), np.asarray(unstable)
+        ok = success.any(axis=1) & ~unstable.any(axis=1)
+        demos = []
+        for i in np.flatnonzero(ok):
+            end = int(np.argmax(success[i])) + 1
+            demos.append(jax.tree.map(lambda x, i=i, end=end: np.asarray(x[i, :end]), records))
+        hits = _stage_hits(task, records, success).sum(axis=0)
+        batch_stats = {
+            "attempts": int(args.batch),
+            "successes": int(success.any(axis=1).sum()),
+            "unstable": int(unstable.any(axis=1).sum()),
+            "kept": len(demos),
+            "wall_s": wall,
+            "stage_hits": hits.tolist(),
+        }
+        part_args = {"task": task.name, "variant": task.variant, "batch_stats": batch_stats}
+        hdf5.write_demos(parts / f"batch_{batch_idx:05d}.hdf5", demos, part_args, overwrite=True)
+        for key in ("attempts", "successes", "unstable", "kept", "wall_s"):
+            stats[key] += batch_stats[key]
+        stage_hits += hits
+        batch_idx += 1
+        bar.update(min(stats["kept"], args.num) - bar.n)
+        bar.set_postfix(success=f"{stats['successes'] / stats['attempts']:.1%}")
+    bar.close()
+    stats["stage_success"] = {
+        s.name: float(stage_hits[k] / max(stats["attempts"], 1))
+        for k, s in enumerate(task.stages())
+    }
+    stats["success_rate"] = stats["successes"] / max(stats["attempts"], 1)
+    return stats
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", required=True)
+    p.add_argument("--source", required=True, help="source demos (robomimic HDF5)")
+    p.add_argument("--num", type=int, default=1000, help="successful demos to generate")
+    p.add_argument("--variant", default="D2", help="reset range of the generated scenes")
+    p.add_argument("--mode", choices=["mimicgen"], default="mimicgen")
+    p.add_argument("--selection", choices=["random", "nearest"], default="random")
+    p.add_argument("--batch", type=int, default=256, help="attempts per jitted batch")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-attempts", type=int, default=100_000)
+    p.add_argument("--out", required=True)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--no-resume", action="store_true", help="discard earlier parts and restart")
+    args = p.parse_args(argv)
+    jax.config.update("jax_default_matmul_precision", "highest")
+    out = pathlib.Path(args.out)
+    parts = out.with_name(out.name + ".parts")
+    try:
+        if args.num < 1 or args.batch < 1:
+            raise ValueError("--num and --batch must be >= 1")
+        if out.exists() and not args.overwrite:
+            raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+        import tasks  # noqa: PLC0415 (the CLI is the composition root)
+
+        task = tasks.make(args.task, args.variant)
+        demos, src_args = hdf5.read_demos(args.source)
+        if src_args["task"] != task.name:
+            raise ValueError(
+                f"{args.source} holds {src_args['task']!r} demos, not {task.name!r} ones"
+            )
+        names = {s.name for s in task.stages()[:-1]}
+        for i, d in enumerate(demos):
+            missing = names - set(d["datagen_info"]["subtask_term_signals"])
+            if missing:
+                raise ValueError(f"{args.source}: demo {i} lacks subtask signals {sorted(missing)}")
+    except (ValueError, FileExistsError, hdf5.DatasetError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    task.env_config = dataclasses.replace(task.env_config, cameras=(), terminate_on_success=False)
+    ccfg = task.env_config.controller
+    sources = src_lib.build_sources(
+        demos,
+        task.stages(),
+        ccfg.max_delta_pos,
+        ccfg.max_delta_rot,
+        np.random.default_rng(args.seed),
+    )
+    if args.no_resume and parts.exists():
+        for f in parts.glob("*"):
+            f.unlink()
+    config = mimicgen.MimicGenConfig(selection=args.selection)
+    stats = generate(task, sources, config, args, parts)
+    if stats["kept"] < args.num:
+        print(
+            f"error: only {stats['kept']} of {args.num} demos in {stats['attempts']} attempts; "
+            f"parts kept in {parts} (raise --max-attempts and run again to resume)",
+            file=sys.stderr,
+        )
+        return 1
+    kept = []
+    for path in sorted(parts.glob("batch_*.hdf5")):
+        kept.extend(_read_part(path)[0])
+        if len(kept) >= args.num:
+            break
+    m = task.model
+    env_args = {
+        "task": task.name,
+        "variant": task.variant,
+        "horizon": task.horizon,
+        "cameras": [],
+        "objects": list(task.objects),
+        "stages": [
+            {"name": s.name, "reference_object": s.reference_object, "offset": list(s.offset)}
+            for s in task.stages()
+        ],
+        "sim": {
+            "timestep": float(m.opt.timestep),
+            "n_substeps": task.env_config.n_substeps,
+            "solver_iterations": int(m.opt.iterations),
+            "impratio": float(m.opt.impratio),
+        },
+        "generation": {
+            "mode": args.mode,
+            "source": str(args.source),
+            "source_demos": len(demos),
+            "selection": args.selection,
+            **dataclasses.asdict(config),
+            "seed": args.seed,
+            "batch": args.batch,
+            **stats,
+        },
+    }
+    hdf5.write_demos(out, kept[: args.num], env_args, overwrite=args.overwrite)
+    stats_path = out.with_suffix(".stats.json")
+    tmp = stats_path.with_name(stats_path.name + ".tmp")
+    tmp.write_text(json.dumps(env_args["generation"], indent=2))
+    os.replace(tmp, stats_path)
+    for f in parts.glob("*"):
+        f.unlink()
+    parts.rmdir()
+    print(
+        json.dumps(
+            {
+                "out": str(out),
+                **{k: stats[k] for k in ("kept", "attempts")},
+                "success_rate": round(stats["success_rate"], 4),
+                "wall_s": round(stats["wall_s"], 1),
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,205 @@
+"""Data generation: transform algebra, stage splits, source selection, source-demo replay."""
+
+import math
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tasks
+from rgen_jax import geometry
+from rgen_jax.datagen import __main__ as datagen_cli
+from rgen_jax.datagen import mimicgen
+from rgen_jax.datagen import source as src_lib
+from rgen_jax.demos import collect, hdf5
+from rgen_jax.sim import EnvConfig
+from rgen_jax.sim import controller as ctl
+
+
+def _pose(pos, yaw):
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = pos
+    return T
+
+
+def test_transform_follows_the_object_by_hand():
+    # Object at (0.1, 0, 0.8) yaw 0; the eef 0.05 m above it, pointing down.
+    T_obj_src = _pose([0.1, 0.0, 0.8], 0.0)
+    T_eef = _pose([0.1, 0.0, 0.85], 0.0)
+    T_eef[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    # The object moves to (0, 0.2, 0.8) and turns 90 degrees about z.
+    T_obj_new = _pose([0.0, 0.2, 0.8], math.pi / 2)
+    out = np.asarray(src_lib.transform_to_object(*map(jnp.asarray, (T_eef, T_obj_src, T_obj_new))))
+    np.testing.assert_allclose(out[:3, 3], [0.0, 0.2, 0.85], atol=1e-6)
+    # The eef x axis (world +x before) turns with the object to world +y.
+    np.testing.assert_allclose(out[:3, 0], [0.0, 1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(out[:3, 2], [0.0, 0.0, -1.0], atol=1e-6)
+    # An offset eef keeps its offset in the object frame: 3 cm along object x -> world y.
+    T_eef[0, 3] += 0.03
+    out = np.asarray(src_lib.transform_to_object(*map(jnp.asarray, (T_eef, T_obj_src, T_obj_new))))
+    np.testing.assert_allclose(out[:3, 3], [0.0, 0.23, 0.85], atol=1e-6)
+    # The same object pose is the identity; pose_inv inverts.
+    same = src_lib.transform_to_object(
+        jnp.asarray(T_eef), jnp.asarray(T_obj_new), jnp.asarray(T_obj_new)
+    )
+    np.testing.assert_allclose(np.asarray(same), T_eef, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(src_lib.pose_inv(jnp.asarray(T_obj_new))) @ T_obj_new, np.eye(4), atol=1e-6
+    )
+
+
+def test_stage_bounds_use_the_first_rise_plus_offset():
+    sig = np.zeros(30)
+    sig[8:12] = 1
+    sig[20:] = 1  # a later rise is ignored
+    rng = np.random.default_rng(0)
+    bounds = src_lib.stage_bounds([sig, None], [(3, 3), (0, 0)], 30, rng)
+    assert bounds == [(0, 11), (11, 30)]
+    ends = {src_lib.stage_bounds([sig, None], [(5, 10), (0, 0)], 30, rng)[0][1] for _ in range(200)}
+    assert ends == set(range(13, 19))
+    with pytest.raises(ValueError, match="never rises"):
+        src_lib.stage_bounds([np.zeros(30), None], [(0, 0), (0, 0)], 30, rng)
+
+
+def test_target_poses_invert_target_pose_to_action():
+    cfg = ctl.ControllerConfig()
+    rng = np.random.default_rng(1)
+    eef = np.stack([_pose(rng.normal(size=3) * 0.1, rng.uniform(-3, 3)) for _ in range(8)])
+    actions = np.concatenate([rng.uniform(-0.9, 0.9, (8, 6)), np.ones((8, 1))], axis=1)
+    targets = src_lib.target_poses(eef, actions, cfg.max_delta_pos, cfg.max_delta_rot)
+    back = jax.vmap(
+        lambda T, t: ctl.target_pose_to_action(cfg, T[:3, 3], T[:3, :3], t[:3, 3], t[:3, :3])
+    )(jnp.asarray(eef, jnp.float32), jnp.asarray(targets, jnp.float32))
+    np.testing.assert_allclose(np.asarray(back), actions[:, :6], atol=2e-5)
+
+
+def test_nearest_selection_picks_among_the_k_nearest():
+    poses = jnp.stack([jnp.asarray(_pose([0.1 * i, 0, 0.8], 0.0), jnp.float32) for i in range(6)])
+    now = jnp.asarray(_pose([0.21, 0, 0.8], 0.0), jnp.float32)
+    picks = jax.vmap(lambda k: src_lib.select_source(k, poses, now, "nearest", 3))(
+        jax.random.split(jax.random.PRNGKey(0), 200)
+    )
+    assert set(np.asarray(picks).tolist()) == {1, 2, 3}
+    # Rotation counts as well: the same position turned by pi is 3.14 away.
+    turned = poses.at[2].set(jnp.asarray(_pose([0.2, 0, 0.8], math.pi), jnp.float32))
+    assert float(src_lib.pose_distance(turned[2], now)) == pytest.approx(math.pi + 0.01, abs=1e-4)
+    with pytest.raises(ValueError, match="unknown source selection"):
+        src_lib.select_source(jax.random.PRNGKey(0), poses, now, "best", 3)
+
+
+def test_interpolation_ends_on_both_poses():
+    a = jnp.asarray(_pose([0.0, 0.0, 1.0], 0.0), jnp.float32)
+    b = jnp.asarray(_pose([0.1, 0.2, 0.9], 1.0), jnp.float32)
+    np.testing.assert_allclose(np.asarray(mimicgen.interpolate_pose(a, b, 0.0)), a, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(mimicgen.interpolate_pose(a, b, 1.0)), b, atol=1e-6)
+    mid = np.asarray(mimicgen.interpolate_pose(a, b, 0.5))
+    np.testing.assert_allclose(mid[:3, 3], [0.05, 0.1, 0.95], atol=1e-6)
+    assert float(geometry.rotation_angle(jnp.asarray(mid[:3, :3]), a[:3, :3])) == pytest.approx(0.5)
+
+
+@pytest.fixture(scope="module")
+def threading_source(tmp_path_factory):
+    """One scripted Threading D0 demo (no cameras), its episode key, and its HDF5 file."""
+    task = tasks.make(
+        "threading", "D0", env_config=EnvConfig(cameras=(), terminate_on_success=False)
+    )
+    env = task.make_env()
+    episode = collect.make_episode_fn(task, env)
+    keys = jax.random.split(jax.random.PRNGKey(2), 1)
+    records, success, _ = jax.device_get(episode(keys))
+    assert success[0].any(), "the scripted source demo failed"
+    end = int(np.argmax(success[0])) + 1
+    demo = jax.tree.map(lambda x: np.asarray(x[0, :end]), records)
+    path = tmp_path_factory.mktemp("src") / "source.hdf5"
+    hdf5.write_demos(path, [demo], {"task": "threading", "variant": "D0"})
+    return task, env, keys, path
+
+
+@pytest.mark.slow
+def test_identity_replay_reproduces_the_source_success(threading_source):
+    """The source demo replayed in its own scene (same reset) without noise succeeds again."""
+    task, env, keys, path = threading_source
+    demos, _ = hdf5.read_demos(path)
+    ccfg = env.config.controller
+    sources = src_lib.build_sources(
+        demos, task.stages(), ccfg.max_delta_pos, ccfg.max_delta_rot, np.random.default_rng(0)
+    )
+    ref = tuple(task.model.body(s.reference_object).id for s in task.stages())
+    cfg = mimicgen.MimicGenConfig(n_interp=0, action_noise=0.0)
+    replay = mimicgen.MimicGenReplay(env, ref, sources, cfg)
+    episode = collect.make_episode_fn(task, env, policy=(replay.init, replay.step))
+    records, success, unstable = jax.device_get(episode(keys))
+    assert success[0].any() and not unstable[0].any()
+    # It follows the source closely until the source ended.
+    n = len(demos[0]["actions"])
+    err = np.linalg.norm(
+        records["datagen_info"]["eef_pose"][0, :n, :3, 3]
+        - demos[0]["datagen_info"]["eef_pose"][:, :3, 3],
+        axis=-1,
+    )
+    assert err.max() < 0.01, f"replay drifted {err.max():.4f} m from the source"
+
+
+@pytest.mark.slow
+def test_generation_cli_writes_a_valid_file_and_resumes(threading_source, tmp_path):
+    _, _, _, path = threading_source
+    out = tmp_path / "gen.hdf5"
+    argv = [
+        "--task",
+        "threading",
+        "--source",
+        str(path),
+        "--variant",
+        "D0",
+        "--num",
+        "1",
+        "--batch",
+        "2",
+        "--max-attempts",
+        "8",
+        "--seed",
+        "0",
+        "--out",
+        str(out),
+    ]
+    assert datagen_cli.main(argv) == 0
+    env_args = hdf5.validate(out)
+    assert env_args["generation"]["kept"] >= 1 and env_args["generation"]["attempts"] >= 2
+    with h5py.File(out) as f:
+        assert len([k for k in f["data"] if k.startswith("demo_")]) == 1
+    assert out.with_suffix(".stats.json").exists()
+    # An existing output is never overwritten without --overwrite; bad input exits 2.
+    assert datagen_cli.main(argv) == 2
+    bad = argv.copy()
+    bad[bad.index("threading")] = "coffee"
+    assert datagen_cli.main([*bad[:-1], str(tmp_path / "other.hdf5")]) == 2
+
+
+def test_generation_rejects_a_missing_source(tmp_path, capsys):
+    argv = [
+        "--task",
+        "threading",
+        "--source",
+        str(tmp_path / "nope.hdf5"),
+        "--out",
+        str(tmp_path / "g.hdf5"),
+    ]
+    assert datagen_cli.main(argv) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert not (tmp_path / "g.hdf5").exists()
+
+
+def test_replay_rejects_mismatched_stages(env):
+    seg = src_lib.SourceSegments(
+        T_world_eef=jnp.zeros((1, 2, 3, 4, 4)),
+        gripper=jnp.zeros((1, 2, 3)),
+        length=jnp.ones((1, 2), jnp.int32),
+        T_world_obj=jnp.zeros((1, 2, 4, 4)),
+        start=jnp.zeros((1, 2), jnp.int32),
+    )
+    with pytest.raises(ValueError, match="reference objects"):
+        mimicgen.MimicGenReplay(env, (0,), seg)
