@@ -1,0 +1,1 @@
+"""Motion planning for the connect segments: batched IK (mink as the reference)."""
