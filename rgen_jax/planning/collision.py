@@ -1,0 +1,170 @@
+"""Batched collision checking of the Panda (as spheres) against the scene's collision geoms.
+
+The arm's capsules are covered by spheres along their axes and the hand and finger boxes by rows
+of spheres (built once from the model); obstacles are every non-robot geom that takes part in a
+contact pair (the table, the objects), as boxes, spheres or capsules. A configuration is free when
+every sphere keeps `margin` from every obstacle (analytic signed distances). A grasped object is
+carried rigidly: `attach` moves its geoms from the obstacles to the robot, as their bounding
+spheres in the hand frame. Everything is pure JAX: `distance` works inside `jit`/`vmap`.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from rgen_jax.sim import controller as ctl
+
+_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+_SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
+_CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+
+
+def _robot_bodies(model: mujoco.MjModel, root: int) -> set[int]:
+    out, frontier = {root}, [root]
+    while frontier:
+        b = frontier.pop()
+        kids = [i for i in range(model.nbody) if model.body_parentid[i] == b and i != b]
+        out.update(kids)
+        frontier.extend(kids)
+    return out
+
+
+def _geom_spheres(model: mujoco.MjModel, g: int) -> list[tuple[np.ndarray, float]]:
+    """Spheres (centre in the geom's body frame, radius) whose union covers one geom."""
+    pos, quat, size = model.geom_pos[g], model.geom_quat[g], model.geom_size[g]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, quat)
+    rot = rot.reshape(3, 3)
+    t = int(model.geom_type[g])
+    if t == _CAPSULE:
+        r, h = size[0], size[1]
+        n = max(2, int(np.ceil(2 * h / r)) + 1)
+        # Grown so that the spheres' union covers the capsule between neighbours too.
+        r_cover = float(np.hypot(r, h / (n - 1)))
+        return [(pos + rot @ np.array([0, 0, z]), r_cover) for z in np.linspace(-h, h, n)]
+    if t == _SPHERE:
+        return [(pos, size[0])]
+    if t == _BOX:
+        axis = int(np.argmax(size))
+        others = np.delete(size, axis)
+        r = float(np.linalg.norm(others))  # covers the box's cross-section
+        n = max(2, int(np.ceil(2 * size[axis] / r)) + 1)
+        r = float(np.hypot(r, size[axis] / (n - 1)))
+        out = []
+        for s in np.linspace(-size[axis], size[axis], n):
+            c = np.zeros(3)
+            c[axis] = s
+            out.append((pos + rot @ c, r))
+        return out
+    raise ValueError(f"geom {model.geom(g).name!r}: robot geoms must be capsules, spheres or boxes")
+
+
+@struct.dataclass
+class Spheres:
+    """Attributes:
+    body: (N,) int32 body each sphere moves with.
+    center: (N, 3) centre in that body's frame (m).
+    radius: (N,) radius (m).
+    """
+
+    body: jax.Array
+    center: jax.Array
+    radius: jax.Array
+
+
+class CollisionChecker:
+    """Signed distances between the robot's spheres and the scene's obstacles.
+
+    Args:
+      model: a scene containing the Panda.
+      margin: clearance (m) a free configuration keeps.
+    """
+
+    def __init__(self, model: mujoco.MjModel, margin: float = 0.005):
+        self.margin = margin
+        self.robot = ctl.RobotIndex.from_model(model)
+        self.mjx_model = mjx.put_model(model)
+        self._data0 = mjx.make_data(model)
+        robot_bodies = _robot_bodies(model, model.body("link0").id)
+        self.hand_body = model.body("right_hand").id
+        body, center, radius = [], [], []
+        for g in range(model.ngeom):
+            b = int(model.geom_bodyid[g])
+            if b not in robot_bodies or b == model.body("link0").id:
+                continue  # the base link cannot move
+            if model.geom_group[g] >= 3 or int(model.geom_type[g]) not in (_BOX, _CAPSULE, _SPHERE):
+                continue
+            for c, r in _geom_spheres(model, g):
+                body.append(b)
+                center.append(c)
+                radius.append(r)
+        self.spheres = Spheres(
+            body=jnp.asarray(body, jnp.int32),
+            center=jnp.asarray(np.array(center), jnp.float32),
+            radius=jnp.asarray(radius, jnp.float32),
+        )
+        paired = set(model.pair_geom1.tolist()) | set(model.pair_geom2.tolist())
+        obstacles = [
+            g
+            for g in sorted(paired)
+            if int(model.geom_bodyid[g]) not in robot_bodies
+            and int(model.geom_type[g]) in (_BOX, _CAPSULE, _SPHERE)
+        ]
+        self.obstacles = np.asarray(obstacles, np.int32)
+        self.obstacle_body = jnp.asarray(model.geom_bodyid[self.obstacles], jnp.int32)
+        self._type = jnp.asarray(model.geom_type[self.obstacles], jnp.int32)
+        self._size = jnp.asarray(model.geom_size[self.obstacles], jnp.float32)
+        self._rbound = jnp.asarray(model.geom_rbound[self.obstacles], jnp.float32)
+
+    def kinematics(self, q: jax.Array, qpos: jax.Array) -> mjx.Data:
+        d = self._data0.replace(qpos=qpos.at[self.robot.arm_qpos].set(q))
+        return mjx.kinematics(self.mjx_model, d)
+
+    def distance(self, q: jax.Array, qpos: jax.Array, attached: jax.Array | int = -1) -> jax.Array:
+        """() smallest signed distance (m) between the robot and any obstacle.
+
+        Args:
+          q: (7,) arm joints.
+          qpos: full qpos placing the objects.
+          attached: body id of a grasped object carried with the hand (-1: none). Its geoms
+            are not obstacles; their bounding spheres, fixed in the hand frame as they are in
+            `qpos`, join the robot.
+        """
+        d = self.kinematics(q, qpos)
+        d0 = self.kinematics(qpos[self.robot.arm_qpos], qpos)  # grasp as it is in qpos
+        s = self.spheres
+        centers = d.xpos[s.body] + jnp.einsum(
+            "nij,nj->ni", d.xmat[s.body].reshape(-1, 3, 3), s.center
+        )
+        radius = s.radius
+        is_att = self.obstacle_body == attached
+        # The attached object's geoms, carried: hand pose now x (hand pose in qpos)^-1.
+        h_rot0 = d0.xmat[self.hand_body].reshape(3, 3)
+        h_rot = d.xmat[self.hand_body].reshape(3, 3)
+        g_pos0 = d0.geom_xpos[self.obstacles]
+        carried = d.xpos[self.hand_body] + (g_pos0 - d0.xpos[self.hand_body]) @ h_rot0 @ h_rot.T
+        centers = jnp.concatenate([centers, carried])
+        radius = jnp.concatenate([radius, jnp.where(is_att, self._rbound, -1e3)])
+        g_pos = d.geom_xpos[self.obstacles]
+        g_rot = d.geom_xmat[self.obstacles].reshape(-1, 3, 3)
+        # (N spheres, M obstacles) signed distances.
+        local = jnp.einsum("mji,nmj->nmi", g_rot, centers[:, None] - g_pos[None])
+        size = self._size[None]
+        q_box = jnp.abs(local) - size
+        box = jnp.linalg.norm(jnp.maximum(q_box, 0.0), axis=-1) + jnp.minimum(
+            jnp.max(q_box, axis=-1), 0.0
+        )
+        sph = jnp.linalg.norm(local, axis=-1) - size[..., 0]
+        seg = local.at[..., 2].set(jnp.clip(local[..., 2], -size[..., 1], size[..., 1]))
+        cap = jnp.linalg.norm(local - seg.at[..., :2].set(0.0), axis=-1) - size[..., 0]
+        t = self._type[None]
+        dist = jnp.where(t == _BOX, box, jnp.where(t == _SPHERE, sph, cap)) - radius[:, None]
+        valid = (radius[:, None] > 0) & ~is_att[None]
+        return jnp.min(jnp.where(valid, dist, jnp.inf))
+
+    def free(self, q: jax.Array, qpos: jax.Array, attached: jax.Array | int = -1) -> jax.Array:
+        """() bool: the configuration keeps `margin` from every obstacle."""
+        return self.distance(q, qpos, attached) > self.margin
