@@ -1,0 +1,85 @@
+"""RRT-connect: routes around obstacles, fails cleanly, and its paths are free under C MuJoCo."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from rgen_jax.planning import collision, rrt
+from rgen_jax.sim import controller as ctl
+
+LOWER, UPPER = -jnp.ones(7) * 3.0, jnp.ones(7) * 3.0
+CENTRE = jnp.zeros(7)
+
+
+def _ball_free(q):
+    return jnp.linalg.norm(q - CENTRE) > 1.0  # a 7-D ball of radius 1 in the middle
+
+
+@pytest.fixture(scope="module")
+def plan_toy():
+    cfg = rrt.RRTConfig(capacity=256, max_iters=400)
+    return jax.jit(lambda key, a, b: rrt.plan(key, a, b, _ball_free, LOWER, UPPER, cfg))
+
+
+def test_rrt_routes_around_an_obstacle(plan_toy):
+    start, goal = -1.5 * jnp.ones(7) / jnp.sqrt(7.0), 1.5 * jnp.ones(7) / jnp.sqrt(7.0)
+    assert not bool(rrt.edge_free(_ball_free, start, goal, 50))  # the straight line is blocked
+    res = plan_toy(jax.random.PRNGKey(0), start, goal)
+    assert bool(res.success)
+    path = np.asarray(res.path)
+    np.testing.assert_allclose(path[0], start, atol=1e-6)
+    np.testing.assert_allclose(path[-1], goal, atol=1e-6)
+    dense = np.concatenate(
+        [
+            a + np.linspace(0, 1, 50)[:, None] * (b - a)
+            for a, b in zip(path[:-1], path[1:], strict=True)
+        ]
+    )
+    assert np.all(np.linalg.norm(dense, axis=-1) > 1.0 - 1e-3)
+
+
+def test_rrt_reports_an_impossible_goal(plan_toy):
+    res = plan_toy(jax.random.PRNGKey(1), -2.0 * jnp.ones(7) / jnp.sqrt(7.0), CENTRE + 0.1)
+    assert not bool(res.success)
+
+
+def test_joint_targets_respect_the_speed_limit():
+    path = jnp.array([[0.0] * 7, [0.5] + [0.0] * 6, [0.5, 0.3] + [0.0] * 5])
+    targets, needed = rrt.to_joint_targets(path, 0.1, 12)
+    t = np.asarray(targets)
+    assert int(needed) == 8
+    assert np.all(np.abs(np.diff(t, axis=0)) <= 0.1 + 1e-6)
+    np.testing.assert_allclose(t[-1], path[-1], atol=1e-6)
+    np.testing.assert_allclose(t[4], [0.5] + [0.0] * 6, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_planned_arm_path_is_free_under_c_mujoco(box_model):
+    m = box_model
+    checker = collision.CollisionChecker(m, margin=0.01)
+    qpos = jnp.asarray(m.qpos0, jnp.float32)
+    q0 = jnp.asarray(ctl.INIT_QPOS, jnp.float32)
+    goal = q0.at[0].set(0.9).at[1].set(0.75).at[3].set(-1.6)  # hand low, to the robot's left
+    lower = jnp.asarray(m.jnt_range[:7, 0], jnp.float32)
+    upper = jnp.asarray(m.jnt_range[:7, 1], jnp.float32)
+    res = jax.jit(
+        lambda key: rrt.plan(key, q0, goal, lambda q: checker.free(q, qpos), lower, upper)
+    )(jax.random.PRNGKey(0))
+    assert bool(res.success)
+    d = mujoco.MjData(m)
+    robot = [
+        g
+        for g in range(m.ngeom)
+        if int(m.geom_bodyid[g]) in set(np.asarray(checker.spheres.body).tolist())
+    ]
+    path = np.asarray(res.path)
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        for t in np.linspace(0, 1, 10):
+            d.qpos[:] = m.qpos0
+            d.qpos[:7] = a + t * (b - a)
+            mujoco.mj_kinematics(m, d)
+            for g1 in robot:
+                for g2 in checker.obstacles:
+                    assert mujoco.mj_geomDistance(m, d, g1, int(g2), 0.05, None) > 0.0
