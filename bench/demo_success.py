@@ -73,6 +73,7 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None):
     failed_phase = np.asarray(phase)[~success]
     m = task.model
     return {
+        "bench": "demo",
         "task": task_name,
         "variant": variant,
         "episodes": episodes,

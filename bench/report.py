@@ -76,6 +76,24 @@ def main(paths):
                 f"| {r['solver_iterations']} | {r['unstable_frac']:.4f} | {r['nan_envs']} "
                 f"| {joints} |"
             )
+        print()
+    demo = [r for r in rows if r.get("bench", "demo") == "demo" and "success_rate" in r]
+    if demo:
+        print(
+            "| card | date | task | variant | episodes | success | per stage | unstable "
+            "| failed episodes' final phase | substeps x dt, solver it., cone | setting |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in demo:
+            sim = r["sim"]
+            stages = ", ".join(f"{k} {v:.1%}" for k, v in r["stage_rates"].items())
+            phases = ", ".join(f"{k}: {v}" for k, v in r["failed_final_phase"].items()) or "-"
+            print(
+                f"| {r['device']} | {r['date']} | {r['task']} | {r['variant']} | {r['episodes']} "
+                f"| {r['success_rate']:.1%} | {stages} | {r['unstable_rate']:.1%} | {phases} "
+                f"| {sim['n_substeps']} x {sim['timestep'] * 1e3:g} ms, "
+                f"{sim['solver_iterations']}, {sim['cone']} | {r.get('tag') or '-'} |"
+            )
 
 
 if __name__ == "__main__":

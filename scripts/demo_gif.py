@@ -8,13 +8,15 @@ import dataclasses
 import os
 import sys
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from rgen_jax import platform  # noqa: E402
+
+platform.configure_cpu_flags()
 
 import imageio.v3 as iio  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import tasks  # noqa: E402
 from rgen_jax.demos import collect  # noqa: E402

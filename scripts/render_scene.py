@@ -8,7 +8,11 @@ import os
 import pathlib
 import sys
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from rgen_jax import platform  # noqa: E402
+
+platform.configure_cpu_flags()
 
 import jax  # noqa: E402
 

@@ -91,3 +91,31 @@ def test_object_observation_is_robosuites_57(task):
     assert float(obs[-1]) == pytest.approx(coffee_task.LID_OPEN, abs=0.05)
     stages = task.stages()
     assert [s.reference_object for s in stages] == ["coffee_pod", "coffee_machine_root"]
+
+
+@pytest.mark.slow
+def test_scripted_demo_succeeds_on_a_fixed_seed():
+    """One D2 episode of the scripted demonstrator: pod grasp first, then task success."""
+    task = tasks.make("coffee", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False))
+    env = task.make_env()
+    init_script, script_step = task.demonstrator()
+
+    @jax.jit
+    def episode(rng):
+        rng_env, rng_script = jax.random.split(rng)
+        state, script = env.reset(rng_env), init_script(rng_script)
+
+        def body(carry, _):
+            state, script = carry
+            action, script = script_step(env, script, state)
+            state = env.step(state, action)
+            info = (state.info["success"], task.pod_grasped(state.data), state.info["unstable"])
+            return (state, script), info
+
+        return jax.lax.scan(body, (state, script), None, length=300)[1]
+
+    key = jax.random.split(jax.random.PRNGKey(1), 4)[0]  # seen to succeed at step ~190
+    success, grasp, unstable = jax.device_get(episode(key))
+    assert success.any(), "the scripted demo did not seat the pod and close the lid"
+    assert grasp.any() and np.argmax(grasp) < np.argmax(success)
+    assert not unstable.any()
