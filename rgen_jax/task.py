@@ -32,12 +32,16 @@ class Stage:
       termination: `(data) -> bool` hand-crafted end of the stage (MimicGen's subtask signal);
         None for the last stage, which ends with task success.
       offset: (lo, hi) control steps added after the signal's first rising edge (MimicGen).
+      approach: skill mode (SkillMimicGen): the skill takes over from the motion planner at the
+        first step of the stage where grip_site is within this distance (m) of the reference
+        object's frame origin; None: the stage's whole segment is the skill.
     """
 
     name: str
     reference_object: str
     termination: Callable[[mjx.Data], jax.Array] | None
     offset: tuple[int, int] = (5, 10)
+    approach: float | None = None
 
 
 class Task(abc.ABC):

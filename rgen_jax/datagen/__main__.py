@@ -1,7 +1,12 @@
-"""Generate a large dataset from a few source demos (MimicGen mode), batched on one accelerator.
+"""Generate a large dataset from a few source demos, batched on one accelerator.
 
   python -m rgen_jax.datagen --task threading --source S.hdf5 --num 1000 --variant D2 \\
-      --mode mimicgen --out G.hdf5
+      --mode skill|mimicgen --out G.hdf5
+
+`--mode mimicgen`: transformed source segments joined by interpolation, replayed open loop
+(`datagen.mimicgen`). `--mode skill`: per stage a motion-planned connect segment to the
+transformed initiation pose, then the transformed skill segment (`datagen.skill`); the demos
+also carry `skill_info` (phase and stage of every step, initiation poses) for the HSP.
 
 Attempts run `--batch` at a time as one jitted `vmap(scan)`; the successful episodes (cut at
 their first successful step) of each batch are written at once to `G.hdf5.parts/`, so a killed
@@ -26,7 +31,7 @@ import jax
 import numpy as np
 import tqdm
 
-from rgen_jax.datagen import mimicgen
+from rgen_jax.datagen import mimicgen, skill
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
 
@@ -46,15 +51,42 @@ def _stage_hits(task, records, success) -> np.ndarray:
     return np.stack(hits, axis=1)
 
 
+def make_batch_fn(task, sources, mode: str, config):
+    """jit(vmap) of one attempt: `keys (B, 2) -> (records, success, unstable, extra)`."""
+    env = task.make_env()
+    if mode == "mimicgen":
+        ref_bodies = tuple(task.model.body(s.reference_object).id for s in task.stages())
+        replay = mimicgen.MimicGenReplay(env, ref_bodies, sources, config)
+        episode = collect.make_episode_fn(task, env, policy=(replay.init, replay.step))
+
+        def run(keys):
+            records, success, unstable = episode(keys)
+            return records, success, unstable, {}
+
+        return run
+    gen = skill.SkillGen(task, env, sources, config)
+
+    def one(key):
+        records, success, unstable, phase, stage, init_pose, ik_ok, plan_ok = gen.episode(key)
+        extra = {
+            "phase": phase,
+            "stage": stage,
+            "init_pose": init_pose,
+            "ik_ok": ik_ok,
+            "plan_ok": plan_ok,
+        }
+        return records, success, unstable, extra
+
+    return jax.jit(jax.vmap(one))
+
+
 def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dict:
     """Run batches into `parts/` until `args.num` kept demos; returns the summed statistics."""
-    env = task.make_env()
-    ref_bodies = tuple(task.model.body(s.reference_object).id for s in task.stages())
-    replay = mimicgen.MimicGenReplay(env, ref_bodies, sources, config)
-    episode = collect.make_episode_fn(task, env, policy=(replay.init, replay.step))
+    run_batch = make_batch_fn(task, sources, args.mode, config)
     parts.mkdir(parents=True, exist_ok=True)
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
+    plan_hits = np.zeros(len(task.stages()), np.int64)
     done = sorted(parts.glob("batch_*.hdf5"))
     for path in done:
         _, part_args = _read_part(path)
@@ -62,6 +94,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
         for key in ("attempts", "successes", "unstable", "kept", "wall_s"):
             stats[key] += b[key]
         stage_hits += np.asarray(b["stage_hits"], np.int64)
+        plan_hits += np.asarray(b.get("plan_hits", [0] * len(plan_hits)), np.int64)
     if done:
         log(f"resuming: {len(done)} batches, {stats['kept']} demos kept so far")
     bar = tqdm.tqdm(total=args.num, initial=min(stats["kept"], args.num), desc="demos", unit="demo")
@@ -71,15 +104,23 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
             jax.random.fold_in(jax.random.PRNGKey(args.seed), batch_idx), args.batch
         )
         t0 = time.perf_counter()
-        records, success, unstable = jax.device_get(episode(keys))
+        records, success, unstable, extra = jax.device_get(run_batch(keys))
         wall = time.perf_counter() - t0
         success, unstable = np.asarray(success), np.asarray(unstable)
         ok = success.any(axis=1) & ~unstable.any(axis=1)
         demos = []
         for i in np.flatnonzero(ok):
             end = int(np.argmax(success[i])) + 1
-            demos.append(jax.tree.map(lambda x, i=i, end=end: np.asarray(x[i, :end]), records))
+            demo = jax.tree.map(lambda x, i=i, end=end: np.asarray(x[i, :end]), records)
+            if extra:
+                demo["skill_info"] = {
+                    "phase": np.asarray(extra["phase"][i, :end]),
+                    "stage": np.asarray(extra["stage"][i, :end]),
+                    "init_pose": np.asarray(extra["init_pose"][i]),
+                }
+            demos.append(demo)
         hits = _stage_hits(task, records, success).sum(axis=0)
+        plans = np.asarray(extra["plan_ok"]).sum(axis=0) if extra else np.zeros_like(hits)
         batch_stats = {
             "attempts": int(args.batch),
             "successes": int(success.any(axis=1).sum()),
@@ -87,12 +128,14 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
             "kept": len(demos),
             "wall_s": wall,
             "stage_hits": hits.tolist(),
+            "plan_hits": plans.tolist(),
         }
         part_args = {"task": task.name, "variant": task.variant, "batch_stats": batch_stats}
         hdf5.write_demos(parts / f"batch_{batch_idx:05d}.hdf5", demos, part_args, overwrite=True)
         for key in ("attempts", "successes", "unstable", "kept", "wall_s"):
             stats[key] += batch_stats[key]
         stage_hits += hits
+        plan_hits += plans
         batch_idx += 1
         bar.update(min(stats["kept"], args.num) - bar.n)
         bar.set_postfix(success=f"{stats['successes'] / stats['attempts']:.1%}")
@@ -102,6 +145,11 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
         for k, s in enumerate(task.stages())
     }
     stats["success_rate"] = stats["successes"] / max(stats["attempts"], 1)
+    if args.mode == "skill":
+        stats["plan_success"] = {
+            s.name: float(plan_hits[k] / max(stats["attempts"], 1))
+            for k, s in enumerate(task.stages())
+        }
     return stats
 
 
@@ -111,7 +159,7 @@ def main(argv=None) -> int:
     p.add_argument("--source", required=True, help="source demos (robomimic HDF5)")
     p.add_argument("--num", type=int, default=1000, help="successful demos to generate")
     p.add_argument("--variant", default="D2", help="reset range of the generated scenes")
-    p.add_argument("--mode", choices=["mimicgen"], default="mimicgen")
+    p.add_argument("--mode", choices=["skill", "mimicgen"], default="skill")
     p.add_argument("--selection", choices=["random", "nearest"], default="random")
     p.add_argument("--batch", type=int, default=256, help="attempts per jitted batch")
     p.add_argument("--seed", type=int, default=0)
@@ -156,7 +204,10 @@ def main(argv=None) -> int:
     if args.no_resume and parts.exists():
         for f in parts.glob("*"):
             f.unlink()
-    config = mimicgen.MimicGenConfig(selection=args.selection)
+    if args.mode == "mimicgen":
+        config = mimicgen.MimicGenConfig(selection=args.selection)
+    else:
+        config = skill.SkillGenConfig(selection=args.selection)
     stats = generate(task, sources, config, args, parts)
     if stats["kept"] < args.num:
         print(

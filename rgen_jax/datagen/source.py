@@ -93,11 +93,14 @@ def build_sources(
     max_dpos: float,
     max_drot: float,
     rng: np.random.Generator,
+    skill_only: bool = False,
 ) -> SourceSegments:
     """Split every demo (robomimic dict from `demos.hdf5.read_demos`) into padded segments.
 
     Args:
-      stages: the task's `Stage`s (name, reference_object, offset).
+      stages: the task's `Stage`s (name, reference_object, offset, approach).
+      skill_only: keep only each stage's skill part: from the first step where grip_site is
+        within `stage.approach` of the reference object (skill mode; the planner does the rest).
     """
     if not demos:
         raise ValueError("no source demos")
@@ -116,9 +119,15 @@ def build_sources(
         targets = target_poses(np.asarray(info["eef_pose"]), demo["actions"], max_dpos, max_drot)
         grip = np.sign(np.asarray(demo["actions"])[:, -1])
         per_stage = []
-        for s, (a, b) in zip(stages, bounds, strict=True):
+        eef_pos = np.asarray(info["eef_pose"])[:, :3, 3]
+        for s, (lo, hi) in zip(stages, bounds, strict=True):
             obj = np.asarray(info["object_poses"][s.reference_object])
-            per_stage.append((targets[a:b], grip[a:b], obj[a], a))
+            a = lo
+            if skill_only and s.approach is not None:
+                near = np.linalg.norm(eef_pos[lo:hi] - obj[lo:hi, :3, 3], axis=-1) < s.approach
+                if near.any():
+                    a = lo + int(np.argmax(near))
+            per_stage.append((targets[a:hi], grip[a:hi], obj[a], a))
         segs.append(per_stage)
     n_src, n_stage = len(segs), len(stages)
     max_len = max(len(seg[0]) for per in segs for seg in per)

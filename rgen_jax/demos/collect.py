@@ -25,6 +25,33 @@ def _pose_matrix(pos, rot):
     return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
 
 
+def record_step(task, env, state, action) -> dict:
+    """What a dataset stores of one step: obs, action, flat state, datagen_info (robomimic)."""
+    d = state.data
+    eef = _pose_matrix(
+        d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
+    )
+    objects = {
+        name: _pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
+        for name, b in zip(env.object_names, env.object_bodies, strict=True)
+    }
+    signals = {
+        s.name: (s.termination(d) if s.termination is not None else task.success(d))
+        for s in task.stages()
+    }
+    return {
+        "obs": state.obs,
+        "actions": action,
+        "states": jnp.concatenate([d.qpos, d.qvel]),
+        "datagen_info": {
+            "eef_pose": eef,
+            "object_poses": objects,
+            "gripper_action": action[-1:],
+            "subtask_term_signals": signals,
+        },
+    }
+
+
 def make_episode_fn(task, env, policy=None):
     """jit(vmap) of one episode: per-step records of everything a dataset stores.
 
@@ -42,7 +69,6 @@ def make_episode_fn(task, env, policy=None):
             lambda script, state: script_step(env, script, state),
         )
     policy_init, policy_step = policy
-    stages = task.stages()
 
     def episode(rng):
         rng_env, rng_script = jax.random.split(rng)
@@ -52,29 +78,7 @@ def make_episode_fn(task, env, policy=None):
         def body(carry, _):
             state, script = carry
             action, script = policy_step(script, state)
-            d = state.data
-            eef = _pose_matrix(
-                d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
-            )
-            objects = {
-                name: _pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
-                for name, b in zip(env.object_names, env.object_bodies, strict=True)
-            }
-            signals = {
-                s.name: (s.termination(d) if s.termination is not None else task.success(d))
-                for s in stages
-            }
-            record = {
-                "obs": state.obs,
-                "actions": action,
-                "states": jnp.concatenate([d.qpos, d.qvel]),
-                "datagen_info": {
-                    "eef_pose": eef,
-                    "object_poses": objects,
-                    "gripper_action": action[-1:],
-                    "subtask_term_signals": signals,
-                },
-            }
+            record = record_step(task, env, state, action)
             state = env.step(state, action)
             return (state, script), (record, state.info["success"], state.info["unstable"])
 

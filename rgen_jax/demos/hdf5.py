@@ -11,6 +11,8 @@ Layout (robomimic + MimicGen's datagen_info):
   data/demo_<k>/datagen_info/object_poses/<name>          (T, 4, 4)
   data/demo_<k>/datagen_info/gripper_action               (T, 1)
   data/demo_<k>/datagen_info/subtask_term_signals/<name>  (T,) 0/1
+  data/demo_<k>/skill_info/...              (generated skill-mode demos only) phase (T,) 0 connect
+                                            / 1 skill, stage (T,), init_pose (K, 4, 4)
 """
 
 import json
@@ -66,6 +68,8 @@ def write_demos(
                 g.create_dataset(
                     f"datagen_info/subtask_term_signals/{name}", data=np.asarray(sig, np.int64)
                 )
+            for name, value in demo.get("skill_info", {}).items():
+                g.create_dataset(f"skill_info/{name}", data=np.asarray(value))
         data.attrs["total"] = total
         data.attrs["env_args"] = json.dumps(env_args)
     os.replace(tmp, path)
@@ -136,6 +140,11 @@ def validate(path: str | pathlib.Path) -> dict:
             for sub in ("object_poses", "subtask_term_signals"):
                 for key, ds in _require(info, sub, where + "/datagen_info").items():
                     check_len(ds, f"datagen_info/{sub}/{key}")
+            if "skill_info" in g:
+                for key in ("phase", "stage"):
+                    check_len(
+                        _require(g["skill_info"], key, where + "/skill_info"), f"skill_info/{key}"
+                    )
         return env_args
 
 

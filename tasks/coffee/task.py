@@ -104,6 +104,6 @@ class Coffee(Task):
 
     def stages(self) -> tuple[Stage, ...]:
         return (
-            Stage("grasp_pod", "coffee_pod", self.pod_grasped, offset=(5, 10)),
-            Stage("insert_close", "coffee_machine_root", None),
+            Stage("grasp_pod", "coffee_pod", self.pod_grasped, offset=(5, 10), approach=0.08),
+            Stage("insert_close", "coffee_machine_root", None, approach=0.2),
         )

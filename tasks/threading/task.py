@@ -78,6 +78,6 @@ class Threading(Task):
 
     def stages(self) -> tuple[Stage, ...]:
         return (
-            Stage("grasp_needle", "needle_obj", self.needle_grasped, offset=(5, 10)),
-            Stage("thread", "tripod_obj", None),
+            Stage("grasp_needle", "needle_obj", self.needle_grasped, offset=(5, 10), approach=0.08),
+            Stage("thread", "tripod_obj", None, approach=0.2),
         )

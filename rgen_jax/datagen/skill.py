@@ -1,0 +1,172 @@
+"""Skill-mode generation (SkillMimicGen's Hybrid Skill Policy data), one jitted episode per env.
+
+Per stage k (a static Python loop over the task's stages, each step of which is vmapped):
+  1. pick a source demo and carry its stage-k *skill* segment (`build_sources(skill_only=True)`)
+     along with the reference object's current pose; its first pose is the initiation pose;
+  2. IK (`planning.ik`) to the initiation pose from the current arm configuration;
+  3. RRT-connect (`planning.rrt`) from here to there, checking the arm (and, while the gripper is
+     closed, the previous stage's object, carried rigidly) against the scene;
+  4. follow the path for `connect_steps` control steps through the joint-position mode;
+  5. replay the skill segment open loop (OSC targets + action noise, the gripper copied) for the
+     longest segment's length, holding the final target once this segment is used up.
+The stages are one `lax.scan` (its body compiles once however many stages a task has). Every
+step is recorded (`collect.record_step`) with its phase (0 connect, 1 skill, 2 holding) and stage.
+Failures (IK, plan) are counted per stage and the episode is still run: the success filter
+drops it. The HSP supervision per kept episode: the initiation pose of each stage, the skill
+steps and the stage's termination signal.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from rgen_jax.datagen import source as src_lib
+from rgen_jax.demos import collect
+from rgen_jax.planning import collision
+from rgen_jax.planning import ik as ik_lib
+from rgen_jax.planning import rrt as rrt_lib
+from rgen_jax.sim import controller as ctl
+from rgen_jax.sim.env import JOINT
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillGenConfig:
+    """Attributes:
+    action_noise: std of the noise on the normalised arm actions of the skill replay.
+    selection: source selection, "random" or "nearest".
+    nearest_k: the k of "nearest".
+    connect_steps: control steps given to each connect segment.
+    joint_step: largest joint change per control step along the path (rad; 0.08 = 1.6 rad/s).
+    margin: planner clearance to obstacles (m).
+    ik: IK settings.
+    rrt: RRT-connect settings.
+    """
+
+    action_noise: float = 0.05
+    selection: str = "random"
+    nearest_k: int = 3
+    connect_steps: int = 40
+    joint_step: float = 0.08
+    margin: float = 0.005
+    ik: ik_lib.IKConfig = ik_lib.IKConfig()
+    rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
+
+
+def _pose(pos, rot):
+    return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
+
+
+class SkillGen:
+    """Builds the per-env skill-mode episode for one task.
+
+    Args:
+      task: the task (stages, success); `task.make_env()` must give `env`.
+      env: the task's environment (no cameras needed).
+      sources: skill segments (`source.build_sources(..., skill_only=True)`).
+      config: settings.
+    """
+
+    def __init__(self, task, env, sources: src_lib.SourceSegments, config=SkillGenConfig()):
+        self.task, self.env, self.sources, self.config = task, env, sources, config
+        self.stages = task.stages()
+        if len(self.stages) != sources.length.shape[1]:
+            raise ValueError(
+                f"{len(self.stages)} stages but sources have {sources.length.shape[1]}"
+            )
+        m = task.model
+        self.ref_bodies = [m.body(s.reference_object).id for s in self.stages]
+        self.ik = ik_lib.IK(m, config.ik)
+        self.checker = collision.CollisionChecker(m, margin=config.margin)
+        self.skill_steps = int(sources.length.max())  # every stage's skill scan is this long
+        self.n_steps = len(self.stages) * (config.connect_steps + self.skill_steps)
+
+    def episode(self, rng: jax.Array):
+        """One episode, the stages as one `lax.scan` (so its body compiles once).
+
+        Returns records (T, ...), success (T,), unstable (T,), phase (T,) (0 connect, 1 skill,
+        2 holding after the skill segment ran out), stage (T,), init_pose (K, 4, 4), ik_ok (K,),
+        plan_ok (K,); T = K * (connect_steps + longest skill segment).
+        """
+        cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot
+        ref = jnp.asarray(self.ref_bodies, jnp.int32)
+        site = robot.eef_site
+        rng, rng_env = jax.random.split(rng)
+        state = env.reset(rng_env)
+
+        def osc_towards(state, pos, rot):
+            d = state.data
+            return ctl.target_pose_to_action(
+                env.config.controller, d.site_xpos[site], d.site_xmat[site].reshape(3, 3), pos, rot
+            )
+
+        def stage_body(carry, k):
+            state, grip, rng = carry
+            rng, rng_sel, rng_ik, rng_plan, rng_noise = jax.random.split(rng, 5)
+            d = state.data
+            T_obj = _pose(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
+            s = src_lib.select_source(
+                rng_sel, src.T_world_obj[:, k], T_obj, cfg.selection, cfg.nearest_k
+            )
+            seg = src_lib.transform_to_object(src.T_world_eef[s, k], src.T_world_obj[s, k], T_obj)
+            T_init = seg[0]
+            q_now = d.qpos[robot.arm_qpos]
+            sol = self.ik.solve(rng_ik, T_init[:3, 3], T_init[:3, :3], q_now, d.qpos)
+            # While the gripper is closed, the previous stage's object travels with the hand.
+            attached = jnp.where((grip > 0) & (k > 0), ref[jnp.maximum(k - 1, 0)], -1)
+            qpos_now = d.qpos
+            plan = rrt_lib.plan(
+                rng_plan,
+                q_now,
+                sol.q,
+                lambda q: self.checker.free(q, qpos_now, attached),
+                self.ik.lower,
+                self.ik.upper,
+                cfg.rrt,
+            )
+            targets, needed = rrt_lib.to_joint_targets(plan.path, cfg.joint_step, cfg.connect_steps)
+            plan_ok = sol.success & plan.success & (needed <= cfg.connect_steps)
+
+            def connect(carry, q_target):
+                state, grip = carry
+                nxt = env.step(state, jnp.concatenate([q_target, grip[None]]), JOINT)
+                # The dataset's action: the OSC delta that this step's motion amounts to.
+                osc = osc_towards(
+                    state, nxt.data.site_xpos[site], nxt.data.site_xmat[site].reshape(3, 3)
+                )
+                rec = collect.record_step(self.task, env, state, jnp.concatenate([osc, grip[None]]))
+                zero = jnp.zeros((), jnp.int32)
+                return (nxt, grip), (rec, nxt.info["success"], nxt.info["unstable"], zero)
+
+            (state, grip), out_c = jax.lax.scan(connect, (state, grip), targets)
+            length = src.length[s, k]
+
+            def skill(carry, xs):
+                state, _ = carry
+                t, key = xs
+                T = seg[jnp.minimum(t, length - 1)]
+                g = src.gripper[s, k, jnp.minimum(t, length - 1)]
+                arm = osc_towards(state, T[:3, 3], T[:3, :3])
+                arm = jnp.clip(arm + cfg.action_noise * jax.random.normal(key, (6,)), -1.0, 1.0)
+                action = jnp.concatenate([arm, g[None]])
+                rec = collect.record_step(self.task, env, state, action)
+                nxt = env.step(state, action)
+                phase = jnp.where(t < length, 1, 2)
+                return (nxt, g), (rec, nxt.info["success"], nxt.info["unstable"], phase)
+
+            n = self.skill_steps
+            xs = (jnp.arange(n), jax.random.split(rng_noise, n))
+            (state, grip), out_s = jax.lax.scan(skill, (state, grip), xs)
+            out = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), out_c, out_s)
+            return (state, grip, rng), (out, T_init, sol.success, plan_ok)
+
+        k_all = jnp.arange(len(self.stages))
+        _, (out, init_pose, ik_ok, plan_ok) = jax.lax.scan(
+            stage_body, (state, jnp.asarray(-1.0), rng), k_all
+        )
+        records, success, unstable, phase = jax.tree.map(
+            lambda x: x.reshape((-1,) + x.shape[2:]), out
+        )
+        per_stage = self.config.connect_steps + self.skill_steps
+        stage = jnp.repeat(k_all, per_stage)
+        return records, success, unstable, phase, stage, init_pose, ik_ok, plan_ok
