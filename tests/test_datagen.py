@@ -228,8 +228,9 @@ def test_skill_mode_plans_to_each_initiation_pose_then_runs_the_skill(threading_
     cfg = skill.SkillGenConfig(action_noise=0.0)
     gen = skill.SkillGen(task, env, sources, cfg)
     out = jax.jit(jax.vmap(gen.episode))(keys)
-    records, success, unstable, phase, stage, init_pose, ik_ok, plan_ok = jax.device_get(out)
-    assert bool(ik_ok.all()) and bool(plan_ok.all())
+    records, success, unstable, phase, stage, plan = jax.device_get(out)
+    init_pose = plan["init_pose"]
+    assert bool(plan["plan_ok"].all()), plan
     assert not unstable[0].any()
     eef = records["datagen_info"]["eef_pose"][0]
     for k in range(2):

@@ -96,6 +96,11 @@ def test_collect_cli_rejects_bad_input_and_keeps_existing_output(tmp_path, capsy
     assert out.read_bytes() == b"keep me"
     assert collect.main(["--task", "sewing", "--out", str(tmp_path / "x.hdf5")]) == 2
     assert "unknown task 'sewing'" in capsys.readouterr().err
-    assert collect.main(["--task", "coffee", "--out", str(tmp_path / "y.hdf5")]) == 2
-    assert "no scripted demonstrator" in capsys.readouterr().err
-    assert not (tmp_path / "x.hdf5").exists() and not (tmp_path / "y.hdf5").exists()
+    assert (
+        collect.main(["--task", "coffee", "--variant", "D9", "--out", str(tmp_path / "y.hdf5")])
+        == 2
+    )
+    assert "unknown variant 'D9'" in capsys.readouterr().err
+    assert collect.main(["--task", "coffee", "--num", "0", "--out", str(tmp_path / "z.hdf5")]) == 2
+    assert "must be >= 1" in capsys.readouterr().err
+    assert not any((tmp_path / n).exists() for n in ("x.hdf5", "y.hdf5", "z.hdf5"))

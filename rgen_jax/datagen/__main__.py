@@ -67,15 +67,8 @@ def make_batch_fn(task, sources, mode: str, config):
     gen = skill.SkillGen(task, env, sources, config)
 
     def one(key):
-        records, success, unstable, phase, stage, init_pose, ik_ok, plan_ok = gen.episode(key)
-        extra = {
-            "phase": phase,
-            "stage": stage,
-            "init_pose": init_pose,
-            "ik_ok": ik_ok,
-            "plan_ok": plan_ok,
-        }
-        return records, success, unstable, extra
+        records, success, unstable, phase, stage, plan = gen.episode(key)
+        return records, success, unstable, {"phase": phase, "stage": stage, **plan}
 
     return jax.jit(jax.vmap(one))
 

@@ -46,7 +46,7 @@ class SkillGenConfig:
     action_noise: float = 0.05
     selection: str = "random"
     nearest_k: int = 3
-    connect_steps: int = 40
+    connect_steps: int = 60
     joint_step: float = 0.08
     margin: float = 0.005
     ik: ik_lib.IKConfig = ik_lib.IKConfig()
@@ -85,8 +85,9 @@ class SkillGen:
         """One episode, the stages as one `lax.scan` (so its body compiles once).
 
         Returns records (T, ...), success (T,), unstable (T,), phase (T,) (0 connect, 1 skill,
-        2 holding after the skill segment ran out), stage (T,), init_pose (K, 4, 4), ik_ok (K,),
-        plan_ok (K,); T = K * (connect_steps + longest skill segment).
+        2 holding after the skill segment ran out), stage (T,), and per stage (K,) `plan`:
+        init_pose (K, 4, 4), plan_ok (IK, RRT and time budget all fine), ik_ok, rrt_ok,
+        steps_needed, start_free, goal_free; T = K * (connect_steps + longest skill segment).
         """
         cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot
         ref = jnp.asarray(self.ref_bodies, jnp.int32)
@@ -126,6 +127,13 @@ class SkillGen:
             )
             targets, needed = rrt_lib.to_joint_targets(plan.path, cfg.joint_step, cfg.connect_steps)
             plan_ok = sol.success & plan.success & (needed <= cfg.connect_steps)
+            diag = {
+                "ik_ok": sol.success,
+                "rrt_ok": plan.success,
+                "steps_needed": needed,
+                "start_free": self.checker.free(q_now, qpos_now, attached),
+                "goal_free": self.checker.free(sol.q, qpos_now, attached),
+            }
 
             def connect(carry, q_target):
                 state, grip = carry
@@ -158,10 +166,10 @@ class SkillGen:
             xs = (jnp.arange(n), jax.random.split(rng_noise, n))
             (state, grip), out_s = jax.lax.scan(skill, (state, grip), xs)
             out = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), out_c, out_s)
-            return (state, grip, rng), (out, T_init, sol.success, plan_ok)
+            return (state, grip, rng), (out, T_init, plan_ok, diag)
 
         k_all = jnp.arange(len(self.stages))
-        _, (out, init_pose, ik_ok, plan_ok) = jax.lax.scan(
+        _, (out, init_pose, plan_ok, diag) = jax.lax.scan(
             stage_body, (state, jnp.asarray(-1.0), rng), k_all
         )
         records, success, unstable, phase = jax.tree.map(
@@ -169,4 +177,5 @@ class SkillGen:
         )
         per_stage = self.config.connect_steps + self.skill_steps
         stage = jnp.repeat(k_all, per_stage)
-        return records, success, unstable, phase, stage, init_pose, ik_ok, plan_ok
+        plan = {"init_pose": init_pose, "plan_ok": plan_ok, **diag}
+        return records, success, unstable, phase, stage, plan

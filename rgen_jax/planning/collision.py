@@ -4,8 +4,9 @@ The arm's capsules are covered by spheres along their axes and the hand and fing
 of spheres (built once from the model); obstacles are every non-robot geom that takes part in a
 contact pair (the table, the objects), as boxes, spheres or capsules. A configuration is free when
 every sphere keeps `margin` from every obstacle (analytic signed distances). A grasped object is
-carried rigidly: `attach` moves its geoms from the obstacles to the robot, as their bounding
-spheres in the hand frame. Everything is pure JAX: `distance` works inside `jit`/`vmap`.
+carried rigidly: passing its body as `attached` moves its geoms from the obstacles to the robot,
+as their covering spheres, fixed in the hand frame. Everything is pure JAX: `distance` works
+inside `jit`/`vmap`.
 """
 
 import jax
@@ -117,7 +118,16 @@ class CollisionChecker:
         self.obstacle_body = jnp.asarray(model.geom_bodyid[self.obstacles], jnp.int32)
         self._type = jnp.asarray(model.geom_type[self.obstacles], jnp.int32)
         self._size = jnp.asarray(model.geom_size[self.obstacles], jnp.float32)
-        self._rbound = jnp.asarray(model.geom_rbound[self.obstacles], jnp.float32)
+        # Each obstacle geom as covering spheres in its body's frame, for when it is carried.
+        per = [_geom_spheres(model, int(g)) for g in self.obstacles]
+        n_max = max(len(p) for p in per) if per else 1
+        att_c = np.zeros((len(per), n_max, 3))
+        att_r = np.full((len(per), n_max), -1e3)
+        for i, spheres in enumerate(per):
+            for j, (c, r) in enumerate(spheres):
+                att_c[i, j], att_r[i, j] = c, r
+        self._att_center = jnp.asarray(att_c, jnp.float32)
+        self._att_radius = jnp.asarray(att_r, jnp.float32)
 
     def kinematics(self, q: jax.Array, qpos: jax.Array) -> mjx.Data:
         d = self._data0.replace(qpos=qpos.at[self.robot.arm_qpos].set(q))
@@ -130,7 +140,7 @@ class CollisionChecker:
           q: (7,) arm joints.
           qpos: full qpos placing the objects.
           attached: body id of a grasped object carried with the hand (-1: none). Its geoms
-            are not obstacles; their bounding spheres, fixed in the hand frame as they are in
+            are not obstacles; their covering spheres, fixed in the hand frame as they are in
             `qpos`, join the robot.
         """
         d = self.kinematics(q, qpos)
@@ -141,13 +151,17 @@ class CollisionChecker:
         )
         radius = s.radius
         is_att = self.obstacle_body == attached
-        # The attached object's geoms, carried: hand pose now x (hand pose in qpos)^-1.
+        # The attached object's covering spheres, carried: hand pose now x (hand pose in qpos)^-1.
         h_rot0 = d0.xmat[self.hand_body].reshape(3, 3)
         h_rot = d.xmat[self.hand_body].reshape(3, 3)
-        g_pos0 = d0.geom_xpos[self.obstacles]
-        carried = d.xpos[self.hand_body] + (g_pos0 - d0.xpos[self.hand_body]) @ h_rot0 @ h_rot.T
-        centers = jnp.concatenate([centers, carried])
-        radius = jnp.concatenate([radius, jnp.where(is_att, self._rbound, -1e3)])
+        b = self.obstacle_body
+        world0 = d0.xpos[b][:, None] + jnp.einsum(
+            "mij,mnj->mni", d0.xmat[b].reshape(-1, 3, 3), self._att_center
+        )
+        carried = d.xpos[self.hand_body] + (world0 - d0.xpos[self.hand_body]) @ h_rot0 @ h_rot.T
+        att_r = jnp.where(is_att[:, None], self._att_radius, -1e3)
+        centers = jnp.concatenate([centers, carried.reshape(-1, 3)])
+        radius = jnp.concatenate([radius, att_r.reshape(-1)])
         g_pos = d.geom_xpos[self.obstacles]
         g_rot = d.geom_xmat[self.obstacles].reshape(-1, 3, 3)
         # (N spheres, M obstacles) signed distances.

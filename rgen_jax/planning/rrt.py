@@ -35,7 +35,7 @@ class RRTConfig:
     check_res: float = 0.05
     connect_checks: int = 40
     waypoints: int = 32
-    shortcuts: int = 40
+    shortcuts: int = 100
 
 
 @struct.dataclass
@@ -65,8 +65,11 @@ class Plan:
 
 
 def edge_free(free: Callable, a: jax.Array, b: jax.Array, n: int) -> jax.Array:
-    """() bool: n + 1 evenly spaced configurations from a to b are all free."""
-    t = jnp.linspace(0.0, 1.0, n + 1)[:, None]
+    """() bool: the n evenly spaced configurations after a, up to and including b, are free.
+
+    `a` itself is not checked: it is a tree node (or the start) already accepted.
+    """
+    t = jnp.linspace(0.0, 1.0, n + 1)[1:, None]
     return jnp.all(jax.vmap(free)(a[None] + t * (b - a)[None]))
 
 
@@ -139,7 +142,9 @@ def plan(
     """A collision-free joint-space path from q_start to q_goal (`free(q) -> bool`)."""
     cfg = config
     n_edge = max(1, int(round(cfg.step / cfg.check_res)))
-    ok_ends = free(q_start) & free(q_goal)
+    # The start is not required to be free (a just-lifted object may sit within the margin of
+    # the table); every configuration the path adds is.
+    ok_ends = free(q_goal)
     # The straight line first, checked at 4x the connect resolution.
     direct = ok_ends & edge_free(free, q_start, q_goal, 4 * cfg.connect_checks)
     max_connect = cfg.connect_checks * cfg.check_res
