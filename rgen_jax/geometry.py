@@ -112,3 +112,8 @@ def rotation_angle(rot_a: jax.Array, rot_b: jax.Array) -> jax.Array:
     """Geodesic angle (radians) between two rotation matrices."""
     cos = (jnp.trace(rot_a.T @ rot_b) - 1.0) / 2.0
     return jnp.arccos(jnp.clip(cos, -1.0, 1.0))
+
+
+def pose_matrix(pos: jax.Array, rot: jax.Array) -> jax.Array:
+    """(4, 4) homogeneous transform from a (3,) position and a (3, 3) rotation."""
+    return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)

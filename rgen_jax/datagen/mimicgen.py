@@ -63,15 +63,11 @@ class ReplayState:
     rng: jax.Array
 
 
-def _pose(pos, rot):
-    return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
-
-
 def interpolate_pose(T_a: jax.Array, T_b: jax.Array, frac: jax.Array) -> jax.Array:
     """Linear in position, along the geodesic in rotation; frac 0 -> T_a, 1 -> T_b."""
     rel = geometry.mat_to_axis_angle(T_b[:3, :3] @ T_a[:3, :3].T)
     rot = geometry.axis_angle_to_mat(frac * rel) @ T_a[:3, :3]
-    return _pose(T_a[:3, 3] + frac * (T_b[:3, 3] - T_a[:3, 3]), rot)
+    return geometry.pose_matrix(T_a[:3, 3] + frac * (T_b[:3, 3] - T_a[:3, 3]), rot)
 
 
 class MimicGenReplay:
@@ -103,7 +99,7 @@ class MimicGenReplay:
 
     def _object_pose(self, state: State, stage: jax.Array) -> jax.Array:
         b = self.ref_bodies[stage]
-        return _pose(state.data.xpos[b], state.data.xmat[b].reshape(3, 3))
+        return geometry.pose_matrix(state.data.xpos[b], state.data.xmat[b].reshape(3, 3))
 
     def _begin_stage(self, rs: ReplayState, state: State, stage: jax.Array) -> ReplayState:
         rng, rng_sel = jax.random.split(rs.rng)
@@ -126,7 +122,7 @@ class MimicGenReplay:
         """Start an episode: the first stage begins from the current grip_site pose."""
         d = state.data
         site = self.env.robot.eef_site
-        T_eef = _pose(d.site_xpos[site], d.site_xmat[site].reshape(3, 3))
+        T_eef = geometry.pose_matrix(d.site_xpos[site], d.site_xmat[site].reshape(3, 3))
         zero = jnp.zeros((), jnp.int32)
         rs = ReplayState(
             stage=zero,

@@ -21,6 +21,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from rgen_jax import geometry
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect
 from rgen_jax.planning import collision
@@ -51,10 +52,6 @@ class SkillGenConfig:
     margin: float = 0.005
     ik: ik_lib.IKConfig = ik_lib.IKConfig()
     rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
-
-
-def _pose(pos, rot):
-    return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
 
 
 class SkillGen:
@@ -105,7 +102,7 @@ class SkillGen:
             state, grip, rng = carry
             rng, rng_sel, rng_ik, rng_plan, rng_noise = jax.random.split(rng, 5)
             d = state.data
-            T_obj = _pose(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
+            T_obj = geometry.pose_matrix(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
             s = src_lib.select_source(
                 rng_sel, src.T_world_obj[:, k], T_obj, cfg.selection, cfg.nearest_k
             )

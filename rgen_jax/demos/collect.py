@@ -18,21 +18,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rgen_jax import geometry
 from rgen_jax.demos import hdf5
-
-
-def _pose_matrix(pos, rot):
-    return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
 
 
 def record_step(task, env, state, action) -> dict:
     """What a dataset stores of one step: obs, action, flat state, datagen_info (robomimic)."""
     d = state.data
-    eef = _pose_matrix(
+    eef = geometry.pose_matrix(
         d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
     )
     objects = {
-        name: _pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
+        name: geometry.pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
         for name, b in zip(env.object_names, env.object_bodies, strict=True)
     }
     signals = {

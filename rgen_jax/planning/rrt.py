@@ -108,13 +108,11 @@ def _trace(tree: Tree, leaf: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(C, 7) configurations from `leaf` to the root (then repeated root), and the count."""
 
     def body(i, _):
-        return tree.parent[i], tree.q[i]
+        return tree.parent[i], (tree.q[i], i)
 
-    _, qs = jax.lax.scan(body, leaf, None, length=tree.q.shape[0])
-    # Count the distinct steps: the root is its own parent.
-    idx = jax.lax.scan(lambda i, _: (tree.parent[i], i), leaf, None, length=tree.q.shape[0])[1]
-    n = jnp.argmax(idx == 0) + 1
-    return qs, n
+    _, (qs, idx) = jax.lax.scan(body, leaf, None, length=tree.q.shape[0])
+    # The walk reaches the root (index 0, its own parent) after n nodes.
+    return qs, jnp.argmax(idx == 0) + 1
 
 
 def _resample(points: jax.Array, n_valid: jax.Array, n_out: int) -> jax.Array:
