@@ -193,6 +193,7 @@ def main(argv=None) -> int:
         ccfg.max_delta_pos,
         ccfg.max_delta_rot,
         np.random.default_rng(args.seed),
+        skill_only=args.mode == "skill",
     )
     if args.no_resume and parts.exists():
         for f in parts.glob("*"):

@@ -78,6 +78,48 @@ class SkillGen:
         self.skill_steps = int(sources.length.max())  # every stage's skill scan is this long
         self.n_steps = len(self.stages) * (config.connect_steps + self.skill_steps)
 
+    def plan_stage(self, rng: jax.Array, state, k: jax.Array, grip: jax.Array):
+        """Source selection, IK and RRT-connect for stage `k` from `state` (one env).
+
+        Returns the transformed skill segment (L, 4, 4), the source index, the initiation pose
+        (4, 4), per-control-step joint targets (connect_steps, 7), plan_ok (IK, RRT and time
+        budget all fine) and diagnostics (ik_ok, rrt_ok, steps_needed, start_free, goal_free).
+        """
+        cfg, src, robot = self.config, self.sources, self.env.robot
+        ref = jnp.asarray(self.ref_bodies, jnp.int32)
+        rng_sel, rng_ik, rng_plan = jax.random.split(rng, 3)
+        d = state.data
+        T_obj = geometry.pose_matrix(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
+        s = src_lib.select_source(
+            rng_sel, src.T_world_obj[:, k], T_obj, cfg.selection, cfg.nearest_k
+        )
+        seg = src_lib.transform_to_object(src.T_world_eef[s, k], src.T_world_obj[s, k], T_obj)
+        T_init = seg[0]
+        q_now = d.qpos[robot.arm_qpos]
+        sol = self.ik.solve(rng_ik, T_init[:3, 3], T_init[:3, :3], q_now, d.qpos)
+        # While the gripper is closed, the previous stage's object travels with the hand.
+        attached = jnp.where((grip > 0) & (k > 0), ref[jnp.maximum(k - 1, 0)], -1)
+        qpos_now = d.qpos
+        plan = rrt_lib.plan(
+            rng_plan,
+            q_now,
+            sol.q,
+            lambda q: self.checker.free(q, qpos_now, attached),
+            self.ik.lower,
+            self.ik.upper,
+            cfg.rrt,
+        )
+        targets, needed = rrt_lib.to_joint_targets(plan.path, cfg.joint_step, cfg.connect_steps)
+        plan_ok = sol.success & plan.success & (needed <= cfg.connect_steps)
+        diag = {
+            "ik_ok": sol.success,
+            "rrt_ok": plan.success,
+            "steps_needed": needed,
+            "start_free": self.checker.free(q_now, qpos_now, attached),
+            "goal_free": self.checker.free(sol.q, qpos_now, attached),
+        }
+        return seg, s, T_init, targets, plan_ok, diag
+
     def episode(self, rng: jax.Array):
         """One episode, the stages as one `lax.scan` (so its body compiles once).
 
@@ -87,7 +129,6 @@ class SkillGen:
         steps_needed, start_free, goal_free; T = K * (connect_steps + longest skill segment).
         """
         cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot
-        ref = jnp.asarray(self.ref_bodies, jnp.int32)
         site = robot.eef_site
         rng, rng_env = jax.random.split(rng)
         state = env.reset(rng_env)
@@ -100,37 +141,8 @@ class SkillGen:
 
         def stage_body(carry, k):
             state, grip, rng = carry
-            rng, rng_sel, rng_ik, rng_plan, rng_noise = jax.random.split(rng, 5)
-            d = state.data
-            T_obj = geometry.pose_matrix(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
-            s = src_lib.select_source(
-                rng_sel, src.T_world_obj[:, k], T_obj, cfg.selection, cfg.nearest_k
-            )
-            seg = src_lib.transform_to_object(src.T_world_eef[s, k], src.T_world_obj[s, k], T_obj)
-            T_init = seg[0]
-            q_now = d.qpos[robot.arm_qpos]
-            sol = self.ik.solve(rng_ik, T_init[:3, 3], T_init[:3, :3], q_now, d.qpos)
-            # While the gripper is closed, the previous stage's object travels with the hand.
-            attached = jnp.where((grip > 0) & (k > 0), ref[jnp.maximum(k - 1, 0)], -1)
-            qpos_now = d.qpos
-            plan = rrt_lib.plan(
-                rng_plan,
-                q_now,
-                sol.q,
-                lambda q: self.checker.free(q, qpos_now, attached),
-                self.ik.lower,
-                self.ik.upper,
-                cfg.rrt,
-            )
-            targets, needed = rrt_lib.to_joint_targets(plan.path, cfg.joint_step, cfg.connect_steps)
-            plan_ok = sol.success & plan.success & (needed <= cfg.connect_steps)
-            diag = {
-                "ik_ok": sol.success,
-                "rrt_ok": plan.success,
-                "steps_needed": needed,
-                "start_free": self.checker.free(q_now, qpos_now, attached),
-                "goal_free": self.checker.free(sol.q, qpos_now, attached),
-            }
+            rng, rng_plan, rng_noise = jax.random.split(rng, 3)
+            seg, s, T_init, targets, plan_ok, diag = self.plan_stage(rng_plan, state, k, grip)
 
             def connect(carry, q_target):
                 state, grip = carry
