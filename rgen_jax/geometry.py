@@ -117,3 +117,36 @@ def rotation_angle(rot_a: jax.Array, rot_b: jax.Array) -> jax.Array:
 def pose_matrix(pos: jax.Array, rot: jax.Array) -> jax.Array:
     """(4, 4) homogeneous transform from a (3,) position and a (3, 3) rotation."""
     return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
+
+
+def paper_pose_distance(T_a: jax.Array, T_b: jax.Array) -> jax.Array:
+    """ReinforceGen's pose distance (App. D) between two (4, 4) poses (vmap for batches).
+
+    d = |p_a - p_b| + min(acos(q_a . q_b), acos(-q_a . q_b)) / pi; the rotation term is half
+    the relative rotation angle over pi, so it lies in [0, 0.5]. This is the metric of the
+    replanning threshold (0.05).
+    """
+    dpos = jnp.linalg.norm(T_a[:3, 3] - T_b[:3, 3])
+    q_a, q_b = mat_to_quat(T_a[:3, :3]), mat_to_quat(T_b[:3, :3])
+    q_b = q_b * jnp.where(jnp.dot(q_a, q_b) < 0, -1.0, 1.0)
+    # acos(|q_a . q_b|) in a form that stays accurate near 0 in float32.
+    half = 2.0 * jnp.arctan2(jnp.linalg.norm(q_a - q_b), jnp.linalg.norm(q_a + q_b))
+    return dpos + half / jnp.pi
+
+
+def rot6d_to_mat(x: jax.Array) -> jax.Array:
+    """Continuous 6-D rotation (Zhou et al. 2019): (..., 6) two columns -> (..., 3, 3).
+
+    Gram-Schmidt on the two 3-vectors; the third column is their cross product.
+    """
+    a, b = x[..., :3], x[..., 3:6]
+    c0 = a / jnp.maximum(jnp.linalg.norm(a, axis=-1, keepdims=True), 1e-8)
+    b = b - jnp.sum(c0 * b, axis=-1, keepdims=True) * c0
+    c1 = b / jnp.maximum(jnp.linalg.norm(b, axis=-1, keepdims=True), 1e-8)
+    c2 = jnp.cross(c0, c1)
+    return jnp.stack([c0, c1, c2], axis=-1)
+
+
+def mat_to_rot6d(mat: jax.Array) -> jax.Array:
+    """(..., 3, 3) -> (..., 6): the first two columns (inverse of `rot6d_to_mat`)."""
+    return jnp.concatenate([mat[..., :, 0], mat[..., :, 1]], axis=-1)

@@ -24,8 +24,8 @@ import jax.numpy as jnp
 from rgen_jax import geometry
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect
-from rgen_jax.planning import collision
 from rgen_jax.planning import ik as ik_lib
+from rgen_jax.planning import planner as planner_lib
 from rgen_jax.planning import rrt as rrt_lib
 from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.env import JOINT
@@ -73,8 +73,16 @@ class SkillGen:
             )
         m = task.model
         self.ref_bodies = [m.body(s.reference_object).id for s in self.stages]
-        self.ik = ik_lib.IK(m, config.ik)
-        self.checker = collision.CollisionChecker(m, margin=config.margin)
+        self.planner = planner_lib.Planner(
+            m,
+            planner_lib.PlannerConfig(
+                steps=config.connect_steps,
+                joint_step=config.joint_step,
+                margin=config.margin,
+                ik=config.ik,
+                rrt=config.rrt,
+            ),
+        )
         self.skill_steps = int(sources.length.max())  # every stage's skill scan is this long
         self.n_steps = len(self.stages) * (config.connect_steps + self.skill_steps)
 
@@ -85,40 +93,26 @@ class SkillGen:
         (4, 4), per-control-step joint targets (connect_steps, 7), plan_ok (IK, RRT and time
         budget all fine) and diagnostics (ik_ok, rrt_ok, steps_needed, start_free, goal_free).
         """
-        cfg, src, robot = self.config, self.sources, self.env.robot
+        cfg = self.config
         ref = jnp.asarray(self.ref_bodies, jnp.int32)
-        rng_sel, rng_ik, rng_plan = jax.random.split(rng, 3)
+        rng_sel, rng_plan = jax.random.split(rng)
         d = state.data
         T_obj = geometry.pose_matrix(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
-        s = src_lib.select_source(
-            rng_sel, src.T_world_obj[:, k], T_obj, cfg.selection, cfg.nearest_k
+        s, seg = src_lib.transformed_segment(
+            rng_sel, self.sources, k, T_obj, cfg.selection, cfg.nearest_k
         )
-        seg = src_lib.transform_to_object(src.T_world_eef[s, k], src.T_world_obj[s, k], T_obj)
         T_init = seg[0]
-        q_now = d.qpos[robot.arm_qpos]
-        sol = self.ik.solve(rng_ik, T_init[:3, 3], T_init[:3, :3], q_now, d.qpos)
         # While the gripper is closed, the previous stage's object travels with the hand.
         attached = jnp.where((grip > 0) & (k > 0), ref[jnp.maximum(k - 1, 0)], -1)
-        qpos_now = d.qpos
-        plan = rrt_lib.plan(
-            rng_plan,
-            q_now,
-            sol.q,
-            lambda q: self.checker.free(q, qpos_now, attached),
-            self.ik.lower,
-            self.ik.upper,
-            cfg.rrt,
-        )
-        targets, needed = rrt_lib.to_joint_targets(plan.path, cfg.joint_step, cfg.connect_steps)
-        plan_ok = sol.success & plan.success & (needed <= cfg.connect_steps)
+        plan = self.planner.plan(rng_plan, d.qpos, T_init, attached)
         diag = {
-            "ik_ok": sol.success,
-            "rrt_ok": plan.success,
-            "steps_needed": needed,
-            "start_free": self.checker.free(q_now, qpos_now, attached),
-            "goal_free": self.checker.free(sol.q, qpos_now, attached),
+            "ik_ok": plan.ik_ok,
+            "rrt_ok": plan.rrt_ok,
+            "steps_needed": plan.needed,
+            "start_free": plan.start_free,
+            "goal_free": plan.goal_free,
         }
-        return seg, s, T_init, targets, plan_ok, diag
+        return seg, s, T_init, plan.targets, plan.ok, diag
 
     def episode(self, rng: jax.Array):
         """One episode, the stages as one `lax.scan` (so its body compiles once).

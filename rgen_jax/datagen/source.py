@@ -194,3 +194,22 @@ def select_source(
     dist = pose_distance(T_world_obj_src, T_world_obj_now[None])
     nearest = jnp.argsort(dist)[:k]
     return nearest[jax.random.randint(rng, (), 0, k)]
+
+
+def transformed_segment(
+    rng: jax.Array,
+    sources: SourceSegments,
+    k: jax.Array,
+    T_world_obj: jax.Array,
+    selection: str = "random",
+    nearest_k: int = 3,
+) -> tuple[jax.Array, jax.Array]:
+    """Pick a source for stage `k` and carry its segment to the reference object's pose.
+
+    Returns the source index and its (L, 4, 4) eef targets in the new scene; the first is the
+    stage's initiation pose (the privileged teacher I^Priv of the paper, HSP-Class of
+    SkillMimicGen, when `sources` hold skill segments).
+    """
+    s = select_source(rng, sources.T_world_obj[:, k], T_world_obj, selection, nearest_k)
+    seg = transform_to_object(sources.T_world_eef[s, k], sources.T_world_obj[s, k], T_world_obj)
+    return s, seg

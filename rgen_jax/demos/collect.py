@@ -122,6 +122,11 @@ def main(argv=None) -> int:
     p.add_argument("--max-attempts", type=int, default=1000)
     p.add_argument("--out", required=True)
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument(
+        "--no-cameras",
+        action="store_true",
+        help="store no images (generation needs none; images can be rendered from the states)",
+    )
     args = p.parse_args(argv)
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -137,6 +142,8 @@ def main(argv=None) -> int:
         task = tasks.make(args.task, args.variant)
         # Keep whole episodes: a demo is cut at its first success here, not by the env.
         config = dataclasses.replace(task.env_config, terminate_on_success=False)
+        if args.no_cameras:
+            config = dataclasses.replace(config, cameras=())
         task.env_config = config
         task.demonstrator()  # fail early if the task has none
     except (ValueError, FileExistsError) as err:
@@ -158,7 +165,7 @@ def main(argv=None) -> int:
         "task": task.name,
         "variant": task.variant,
         "horizon": task.horizon,
-        "cameras": list(task.cameras),
+        "cameras": list(config.cameras),
         "image_size": [config.render.height, config.render.width],
         "objects": list(task.objects),
         "stages": [

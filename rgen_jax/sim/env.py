@@ -24,6 +24,7 @@ from rgen_jax.sim import render as render_lib
 
 OSC = "osc"
 JOINT = "joint"
+MIXED = "mixed"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +196,16 @@ class Env:
         data = mjx.forward(self.mjx_model, data)
         return data, ctl.init_controller(idx, data)
 
+    def posed(self, qpos: jax.Array) -> mjx.Data:
+        """Data with body, geom and camera poses of `qpos` (kinematics only; no dynamics).
+
+        For rendering stored states (`obs` images of a dataset, rollout videos).
+        """
+        d = self._data0.replace(qpos=qpos)
+        d = mjx.kinematics(self.mjx_model, d)
+        d = mjx.com_pos(self.mjx_model, d)
+        return mjx.camlight(self.mjx_model, d)
+
     # -- Step -------------------------------------------------------------------------------
 
     def step(self, state: State, action: jax.Array, mode: str = OSC) -> State:
@@ -205,7 +216,10 @@ class Env:
           action: mode "osc": (7,) robosuite OSC_POSE action in [-1, 1]: delta position (x 5 cm),
             delta axis-angle (x 0.5 rad), gripper (> 0 closes, < 0 opens, 0 holds).
             Mode "joint": (8,) absolute arm joint targets (rad) and the gripper command.
-          mode: "osc" or "joint" (static).
+            Mode "mixed": (16,) = flag, OSC action (7,), joint action (8,); the flag (> 0.5:
+            joint mode) picks per environment, so one compiled step serves environments in
+            different modes under vmap (the hybrid policy's connect and skill phases).
+          mode: "osc", "joint" or "mixed" (static).
         """
         data, cs = self.step_physics(state.data, state.ctrl, action, mode)
         return self._make_state(data, cs, state.rng, state.step + 1)
@@ -220,6 +234,7 @@ class Env:
                 raise ValueError(f"osc actions are (7,), got {action.shape}")
             cs = ctl.set_osc_goal(ccfg, idx, data, cs, action[:6])
             torques_fn = ctl.osc_torques
+            grip_cmd = action[-1]
         elif mode == JOINT:
             if action.shape != (8,):
                 raise ValueError(
@@ -227,9 +242,26 @@ class Env:
                 )
             cs = cs.replace(joint_goal=action[:7])
             torques_fn = ctl.joint_torques
+            grip_cmd = action[-1]
+        elif mode == MIXED:
+            if action.shape != (16,):
+                raise ValueError(
+                    f"mixed actions are (16,) (flag, osc (7,), joint (8,)), got {action.shape}"
+                )
+            use_joint = action[0] > 0.5
+            osc, joint = action[1:8], action[8:16]
+            cs = ctl.set_osc_goal(ccfg, idx, data, cs, osc[:6]).replace(joint_goal=joint[:7])
+
+            def torques_fn(ccfg, m, idx, d, c):
+                return jnp.where(
+                    use_joint,
+                    ctl.joint_torques(ccfg, m, idx, d, c),
+                    ctl.osc_torques(ccfg, m, idx, d, c),
+                )
+
+            grip_cmd = jnp.where(use_joint, joint[-1], osc[-1])
         else:
-            raise ValueError(f"mode must be '{OSC}' or '{JOINT}', got {mode!r}")
-        grip_cmd = action[-1]
+            raise ValueError(f"mode must be '{OSC}', '{JOINT}' or '{MIXED}', got {mode!r}")
 
         def substep(carry, _):
             d, c = carry
@@ -357,3 +389,8 @@ class Env:
 
     def _make_state(self, data, cs, rng, step) -> State:
         return self.make_state(data, cs, rng, step, self.status(data, step))
+
+
+def mixed_action(use_joint: jax.Array, osc: jax.Array, joint: jax.Array) -> jax.Array:
+    """The (16,) action of mode "mixed": joint targets (8,) where `use_joint`, else OSC (7,)."""
+    return jnp.concatenate([jnp.asarray(use_joint, jnp.float32)[None], osc, joint])

@@ -1,0 +1,158 @@
+"""Batched evaluation of HSP variants: rollouts -> metrics -> markdown / CSV / JSON tables.
+
+For each variant and seed, `episodes` fresh resets run as jitted batches of `batch` through
+`HSP.rollout` (one compiled function serves every variant). Per variant: success rate (mean
+over seeds, and a Wilson 95 % interval on all episodes pooled), per-stage success (the share of
+episodes in which each stage terminated), mean control steps of successful episodes, planner
+calls / failures / replans per episode, unstable episodes (counted as failures and reported),
+and episodes per second.
+"""
+
+import csv
+import json
+import math
+import pathlib
+import time
+
+import jax
+import numpy as np
+
+from rgen_jax import hsp as hsp_lib
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1 + z**2 / n
+    centre = (p + z**2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def make_rollout(policy: hsp_lib.HSP, horizon: int, trace: int = 0):
+    """jit of `policy.rollout` for a fixed horizon and video trace count."""
+    return jax.jit(lambda models, md, keys: policy.rollout(models, md, keys, horizon, trace))
+
+
+def evaluate(
+    policy: hsp_lib.HSP,
+    models: hsp_lib.Models,
+    variants: list[str],
+    episodes: int,
+    seeds: list[int],
+    batch: int,
+    horizon: int,
+    log=print,
+    rollout=None,
+) -> dict:
+    """Metrics per variant (see the module docstring); `rollout` reuses a compiled one."""
+    unknown = [v for v in variants if v not in hsp_lib.VARIANTS]
+    if unknown:
+        raise ValueError(f"unknown variants {unknown}; choose from {sorted(hsp_lib.VARIANTS)}")
+    rollout = rollout or make_rollout(policy, horizon)
+    stage_names = [s.name for s in policy.stages]
+    results = {}
+    for variant in variants:
+        md = hsp_lib.mode(**hsp_lib.VARIANTS[variant])
+        per_seed, finals, wall = [], [], 0.0
+        for seed in seeds:
+            outs = []
+            for start in range(0, episodes, batch):
+                n = min(batch, episodes - start)
+                keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), start), batch)
+                t0 = time.perf_counter()
+                h, _ = jax.device_get(rollout(models, md, keys))
+                wall += time.perf_counter() - t0
+                outs.append(jax.tree.map(lambda x, n=n: np.asarray(x)[:n], h))
+            h = jax.tree.map(lambda *x: np.concatenate(x), *outs)
+            ok = h.success & ~h.unstable
+            per_seed.append(float(ok.mean()))
+            finals.append(h)
+            log(f"{variant} seed {seed}: success {ok.mean():.1%} ({int(ok.sum())}/{len(ok)})")
+        h = jax.tree.map(lambda *x: np.concatenate(x), *finals)
+        ok = h.success & ~h.unstable
+        lo, hi = wilson_interval(int(ok.sum()), len(ok))
+        results[variant] = {
+            "success": float(np.mean(per_seed)),
+            "success_per_seed": per_seed,
+            "ci95": [lo, hi],
+            "episodes": int(len(ok)),
+            "stage_success": {
+                name: float(h.stage_done[:, k].mean()) for k, name in enumerate(stage_names)
+            },
+            "mean_steps_success": float(h.steps[ok].mean()) if ok.any() else None,
+            "plans_per_episode": float(h.plans.mean()),
+            "plan_failures_per_episode": float(h.plan_failures.mean()),
+            "replans_per_episode": float(h.replans.mean()),
+            "unstable": int(h.unstable.sum()),
+            "episodes_per_s": float(len(ok) / max(wall, 1e-9)),
+            "wall_s": wall,
+        }
+    return results
+
+
+def write_tables(results: dict, out_dir: str | pathlib.Path, meta: dict) -> dict[str, pathlib.Path]:
+    """results.md, results.csv, results.json in `out_dir` (written via temporary names)."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stage_names = list(next(iter(results.values()))["stage_success"]) if results else []
+    header = ["variant", "success %", "95 % CI", "episodes"]
+    header += [f"{s} %" for s in stage_names]
+    header += ["mean steps (success)", "plans / ep", "plan failures / ep", "unstable", "eps / s"]
+    rows = []
+    for v, r in results.items():
+        steps = r["mean_steps_success"]
+        rows.append(
+            [
+                v,
+                f"{100 * r['success']:.2f}",
+                f"{100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f}",
+                str(r["episodes"]),
+                *[f"{100 * r['stage_success'][s]:.1f}" for s in stage_names],
+                "-" if steps is None else f"{steps:.1f}",
+                f"{r['plans_per_episode']:.2f}",
+                f"{r['plan_failures_per_episode']:.2f}",
+                str(r["unstable"]),
+                f"{r['episodes_per_s']:.1f}",
+            ]
+        )
+    md = [
+        f"# {meta.get('task', '')} {meta.get('variant', '')}: HSP evaluation",
+        "",
+        ", ".join(f"{k}: {v}" for k, v in meta.items()),
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    paths = {}
+    for name, write in (
+        ("results.md", lambda f: f.write("\n".join(md) + "\n")),
+        ("results.csv", lambda f: csv.writer(f).writerows([header, *rows])),
+        ("results.json", lambda f: json.dump({"meta": meta, "results": results}, f, indent=2)),
+    ):
+        tmp = out / (name + ".tmp")
+        with open(tmp, "w", newline="") as f:
+            write(f)
+        tmp.replace(out / name)
+        paths[name] = out / name
+    return paths
+
+
+def save_videos(env, renderer, qpos: np.ndarray, out_dir, prefix: str, every: int = 2) -> list:
+    """GIFs of traced rollouts: qpos (T, n, nq) -> one GIF per environment, cameras side by side."""
+    import imageio.v3 as iio  # noqa: PLC0415
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    render = jax.jit(jax.vmap(lambda q: renderer.render(env.posed(q))))
+    paths = []
+    for i in range(qpos.shape[1]):
+        imgs = jax.device_get(render(qpos[::every, i]))
+        frames = np.concatenate([np.asarray(imgs[c].rgb) for c in renderer.cameras], axis=2)
+        path = out / f"{prefix}_{i}.gif"
+        iio.imwrite(path, frames, duration=100, loop=0)
+        paths.append(path)
+    return paths

@@ -1,0 +1,337 @@
+"""The Hybrid Skill Policy at deployment (the paper's Algorithm 1) as a batched state machine.
+
+Every environment is in its own stage and phase:
+  connect (0): at a stage's start the initiation pose is predicted (learned `I(o)` or the
+      privileged teacher `I^Priv`: a source demo's initiation pose carried to the reference
+      object's current pose) and a connect segment is planned (IK + RRT-connect, `Planner`) and
+      followed through the joint-position mode. With replanning on, `I(o)` is queried at every
+      step and a new segment is planned from where the arm is whenever the paper's pose
+      distance (App. D) to the current target exceeds `replan_threshold` (0.05). The phase ends
+      `settle_steps` after the segment's last target;
+  skill (1): the stage's skill policy acts (OSC) until the stage terminates: the hand-crafted
+      predicate (the main results) or the learned classifier (an option); then the next stage;
+  done (2): all stages ended; the arm holds.
+One control step for the whole batch (`step`) runs the predictions per environment (vmap), then
+the planner for the batch only when some environment needs a plan (one `lax.cond` around a
+vmapped plan), then one mixed-mode environment step. The variant (HSP-Priv, HSP, HSP + Replan,
+learned termination) is a traced `Mode`, so one compiled rollout evaluates every variant.
+Learned models are per stage: K copies of a model with the same architecture, their states
+stacked on a leading axis; every stage's model is applied and the current stage's output kept
+(weights stay shared across the batch).
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import nnx, struct
+
+from rgen_jax import geometry
+from rgen_jax import networks as nets
+from rgen_jax.datagen import source as src_lib
+from rgen_jax.planning import planner as planner_lib
+from rgen_jax.sim import env as env_lib
+
+CONNECT, SKILL, DONE = 0, 1, 2
+
+
+@dataclasses.dataclass(frozen=True)
+class HSPConfig:
+    """Attributes:
+    replan_threshold: pose distance (App. D) that triggers a replan (paper: 0.05).
+    settle_steps: control steps the connect phase waits after its last joint target.
+    term_threshold: learned termination fires above this probability.
+    selection: source selection of the privileged teacher ("random" or "nearest").
+    nearest_k: the k of "nearest".
+    planner: IK / RRT / time-parameterisation settings (as in skill-mode generation).
+    """
+
+    replan_threshold: float = 0.05
+    settle_steps: int = 5
+    term_threshold: float = 0.5
+    selection: str = "random"
+    nearest_k: int = 3
+    planner: planner_lib.PlannerConfig = planner_lib.PlannerConfig()
+
+
+@struct.dataclass
+class Mode:
+    """Which HSP variant runs (traced, so one compiled rollout serves all).
+
+    Attributes:
+      priv_pose: () bool the privileged teacher predicts initiation poses (HSP-Priv).
+      replan: () bool real-time replanning with the learned predictor (HSP + Replan).
+      learned_term: () bool the learned termination classifier ends skills.
+    """
+
+    priv_pose: jax.Array
+    replan: jax.Array
+    learned_term: jax.Array
+
+
+def mode(priv_pose=False, replan=False, learned_term=False) -> Mode:
+    return Mode(*(jnp.asarray(x, bool) for x in (priv_pose, replan, learned_term)))
+
+
+VARIANTS = {
+    "hsp_priv": dict(priv_pose=True),
+    "hsp": dict(),
+    "hsp_replan": dict(replan=True),
+    "hsp_replan_learned_term": dict(replan=True, learned_term=True),
+}
+
+
+@struct.dataclass
+class HSPState:
+    """The hybrid policy's state in one environment.
+
+    Attributes:
+      stage: () int32 current stage (K once all are done).
+      phase: () int32 CONNECT, SKILL or DONE.
+      need_pose: () bool predict the initiation pose at this step (a stage just began).
+      need_plan: () bool plan a connect segment at this step.
+      target: (4, 4) current initiation-pose target (world frame).
+      targets: (P, 7) joint targets of the current connect segment.
+      needed: () int32 steps the current segment takes.
+      t: () int32 steps into the current segment.
+      grip: () float32 gripper command held during connect (last skill command).
+      src: () int32 source demo the privileged teacher carries (per stage).
+      stage_done: (K,) bool stages that terminated.
+      success: () bool the task succeeded at some step.
+      unstable: () bool the simulation blew up at some step.
+      steps: () int32 control steps until success (or so far).
+      plans, plan_failures, replans: () int32 counters.
+      rng: PRNG key.
+    """
+
+    stage: jax.Array
+    phase: jax.Array
+    need_pose: jax.Array
+    need_plan: jax.Array
+    target: jax.Array
+    targets: jax.Array
+    needed: jax.Array
+    t: jax.Array
+    grip: jax.Array
+    src: jax.Array
+    stage_done: jax.Array
+    success: jax.Array
+    unstable: jax.Array
+    steps: jax.Array
+    plans: jax.Array
+    plan_failures: jax.Array
+    replans: jax.Array
+    rng: jax.Array
+
+
+@struct.dataclass
+class Models:
+    """Learned models, each kind's K stage states stacked on axis 0 (`nnx.split(model)[1]`).
+
+    Attributes:
+      pose, skill, term: stacked `nnx.State`s of the initiation, skill and termination models.
+    """
+
+    pose: nnx.State
+    skill: nnx.State
+    term: nnx.State
+
+
+class HSP:
+    """Batched hybrid skill policy for one task.
+
+    Args:
+      task: stages, success check, model.
+      env: the task's environment (`env.config.terminate_on_success` is ignored: the rollout
+        tracks success itself); observations must carry the models' input keys.
+      sources: skill segments of the source demos (`build_sources(..., skill_only=True)`),
+        for the privileged teacher.
+      graphdefs: {"pose", "skill", "term"} -> the models' `nnx.GraphDef`.
+      net_config: the models' architecture (GMM sizes).
+      config: runtime settings.
+    """
+
+    def __init__(self, task, env, sources, graphdefs, net_config, config=HSPConfig()):
+        self.task, self.env, self.sources, self.config = task, env, sources, config
+        self.graphdefs, self.net_config = graphdefs, net_config
+        self.stages = task.stages()
+        self.n_stages = len(self.stages)
+        m = task.model
+        self.ref_bodies = jnp.asarray([m.body(s.reference_object).id for s in self.stages])
+        self.planner = planner_lib.Planner(m, config.planner)
+        terms = [s.termination for s in self.stages]
+        self._terms = [(lambda d, f=f: f(d)) if f is not None else task.success for f in terms]
+
+    # -- Per-environment pieces -------------------------------------------------------------
+
+    def _apply(self, kind: str, stacked: nnx.State, obs: dict, k: jax.Array) -> jax.Array:
+        gd = self.graphdefs[kind]
+        outs = jax.vmap(lambda st: nnx.merge(gd, st)(obs))(stacked)
+        return outs[jnp.minimum(k, self.n_stages - 1)]
+
+    def _T_ref(self, data, k):
+        b = self.ref_bodies[jnp.minimum(k, self.n_stages - 1)]
+        return geometry.pose_matrix(data.xpos[b], data.xmat[b].reshape(3, 3))
+
+    def teacher_pose(self, rng: jax.Array, data, k: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """I^Priv: (source index, initiation pose) of stage k carried to the object's pose."""
+        cfg = self.config
+        s, seg = src_lib.transformed_segment(
+            rng,
+            self.sources,
+            jnp.minimum(k, self.n_stages - 1),
+            self._T_ref(data, k),
+            cfg.selection,
+            cfg.nearest_k,
+        )
+        return s, seg[0]
+
+    def handcrafted_termination(self, data, k: jax.Array) -> jax.Array:
+        return jax.lax.switch(jnp.minimum(k, self.n_stages - 1), self._terms, data)
+
+    def init(self, rng: jax.Array, state: env_lib.State) -> HSPState:
+        """The policy state at an episode's start (stage 0, about to predict)."""
+        p = self.config.planner.steps
+        z = jnp.zeros((), jnp.int32)
+        return HSPState(
+            stage=z,
+            phase=z,
+            need_pose=jnp.ones((), bool),
+            need_plan=jnp.zeros((), bool),
+            target=jnp.eye(4),
+            targets=jnp.zeros((p, 7)),
+            needed=z,
+            t=z,
+            grip=jnp.asarray(-1.0),
+            src=z,
+            stage_done=jnp.zeros(self.n_stages, bool),
+            success=jnp.zeros((), bool),
+            unstable=jnp.zeros((), bool),
+            steps=z,
+            plans=z,
+            plan_failures=z,
+            replans=z,
+            rng=rng,
+        )
+
+    def _predict(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
+        """Initiation pose at a stage's start; with replanning, a fresh prediction every step."""
+        rng, rng_t = jax.random.split(h.rng)
+        T_learned = nets.decode_pose(self._apply(nets.POSE, models.pose, s.obs, h.stage))
+        src, T_priv = self.teacher_pose(rng_t, s.data, h.stage)
+        start = h.need_pose & (h.phase == CONNECT)
+        T_start = jnp.where(md.priv_pose, T_priv, T_learned)
+        far = geometry.paper_pose_distance(T_learned, h.target) > self.config.replan_threshold
+        replan = (h.phase == CONNECT) & ~start & md.replan & ~md.priv_pose & far
+        target = jnp.where(start, T_start, jnp.where(replan, T_learned, h.target))
+        return h.replace(
+            rng=rng,
+            target=target,
+            src=jnp.where(start, src, h.src),
+            need_pose=h.need_pose & ~start,
+            need_plan=h.need_plan | start | replan,
+            replans=h.replans + replan.astype(jnp.int32),
+        )
+
+    def _attached(self, h: HSPState) -> jax.Array:
+        k = h.stage
+        prev = self.ref_bodies[jnp.clip(k - 1, 0, self.n_stages - 1)]
+        return jnp.where((h.grip > 0) & (k > 0), prev, -1)
+
+    def _act(self, models: Models, h: HSPState, s: env_lib.State) -> tuple[jax.Array, HSPState]:
+        cfg = self.net_config
+        skill_out = self._apply(nets.SKILL, models.skill, s.obs, h.stage)
+        osc = nets.gmm_mode(cfg, skill_out)
+        in_skill = h.phase == SKILL
+        # Done: hold the pose with the last gripper command.
+        osc = jnp.where(in_skill, osc, jnp.zeros(7).at[-1].set(h.grip))
+        q_target = h.targets[jnp.clip(h.t, 0, h.targets.shape[0] - 1)]
+        joint = jnp.concatenate([q_target, h.grip[None]])
+        action = env_lib.mixed_action(h.phase == CONNECT, osc, joint)
+        grip = jnp.where(in_skill, jnp.sign(osc[-1]), h.grip)
+        return action, h.replace(grip=jnp.where(grip == 0, h.grip, grip))
+
+    def _advance(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
+        """Phase transitions after the environment stepped to `s`."""
+        cfg = self.config
+        t = jnp.where(h.phase == CONNECT, h.t + 1, h.t)
+        arrived = (h.phase == CONNECT) & (t >= h.needed + cfg.settle_steps)
+        logit = self._apply(nets.TERM, models.term, s.obs, h.stage)[0]
+        learned = jax.nn.sigmoid(logit) > cfg.term_threshold
+        term = jnp.where(md.learned_term, learned, self.handcrafted_termination(s.data, h.stage))
+        ended = (h.phase == SKILL) & term
+        stage = h.stage + ended.astype(jnp.int32)
+        stage_done = h.stage_done | (ended & (jnp.arange(self.n_stages) == h.stage))
+        phase = jnp.where(arrived, SKILL, h.phase)
+        phase = jnp.where(ended, jnp.where(stage >= self.n_stages, DONE, CONNECT), phase)
+        success = h.success | s.info["success"]
+        phase = jnp.where(success, DONE, phase)
+        return h.replace(
+            t=t,
+            stage=stage,
+            phase=phase,
+            stage_done=stage_done,
+            need_pose=h.need_pose | (ended & (stage < self.n_stages)),
+            success=success,
+            unstable=h.unstable | s.info["unstable"],
+            steps=jnp.where(h.success, h.steps, h.steps + 1),
+        )
+
+    # -- Batch ------------------------------------------------------------------------------
+
+    def _plan_batch(self, h: HSPState, s: env_lib.State) -> HSPState:
+        """Plan for the environments that need it (the planner runs only if any does)."""
+        keys = jax.vmap(lambda r: jax.random.fold_in(r, 1))(h.rng)
+        attached = jax.vmap(self._attached)(h)
+
+        def run(_):
+            return jax.vmap(self.planner.plan)(keys, s.data.qpos, h.target, attached)
+
+        shapes = jax.eval_shape(run, None)
+
+        def skip(_):
+            return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+
+        plan = jax.lax.cond(jnp.any(h.need_plan), run, skip, None)
+        need = h.need_plan
+
+        def pick(new, old):
+            return jnp.where(need.reshape(need.shape + (1,) * (new.ndim - 1)), new, old)
+
+        return h.replace(
+            targets=pick(plan.targets, h.targets),
+            needed=pick(plan.needed, h.needed),
+            t=jnp.where(need, 0, h.t),
+            plans=h.plans + need.astype(jnp.int32),
+            plan_failures=h.plan_failures + (need & ~plan.ok).astype(jnp.int32),
+            need_plan=jnp.zeros_like(need),
+        )
+
+    def step(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
+        """One control step of the batch: (h (B,), s (B,)) -> (h, s)."""
+        h = jax.vmap(lambda hh, ss: self._predict(models, md, hh, ss))(h, s)
+        h = self._plan_batch(h, s)
+        action, h = jax.vmap(lambda hh, ss: self._act(models, hh, ss))(h, s)
+        s = jax.vmap(lambda ss, a: self.env.step(ss, a, env_lib.MIXED))(s, action)
+        h = jax.vmap(lambda hh, ss: self._advance(models, md, hh, ss))(h, s)
+        return h, s
+
+    def rollout(
+        self, models: Models, md: Mode, keys: jax.Array, horizon: int, trace: int = 0
+    ) -> tuple[HSPState, jax.Array | None]:
+        """Episodes from fresh resets for `keys` (B, 2); returns the final policy states and,
+        for the first `trace` environments, qpos per step (T, trace, nq) for videos."""
+
+        def reset(key):
+            k_env, k_h = jax.random.split(key)
+            s = self.env.reset(k_env)
+            return s, self.init(k_h, s)
+
+        s, h = jax.vmap(reset)(keys)
+
+        def body(carry, _):
+            h, s = self.step(models, md, *carry)
+            return (h, s), (s.data.qpos[:trace] if trace else None)
+
+        (h, _), qpos = jax.lax.scan(body, (h, s), None, length=horizon)
+        return h, qpos

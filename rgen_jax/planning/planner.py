@@ -1,0 +1,100 @@
+"""IK + RRT-connect + time parameterisation: one connect segment to an end-effector pose.
+
+`Planner.plan` is what both skill-mode generation and the hybrid policy call: from the arm's
+current configuration to a grip_site pose, avoiding the scene (and, while one is held, the
+grasped object carried rigidly), as per-control-step joint targets for the environment's
+joint-position mode. One environment; batch with `jax.vmap`.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from flax import struct
+
+from rgen_jax.planning import collision
+from rgen_jax.planning import ik as ik_lib
+from rgen_jax.planning import rrt as rrt_lib
+from rgen_jax.sim import controller as ctl
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Attributes:
+    steps: length of the returned joint-target sequence (control steps).
+    joint_step: largest joint change per control step along the path (rad; 0.08 = 1.6 rad/s).
+    margin: clearance to obstacles (m).
+    ik: IK settings.
+    rrt: RRT-connect settings.
+    """
+
+    steps: int = 60
+    joint_step: float = 0.08
+    margin: float = 0.005
+    ik: ik_lib.IKConfig = ik_lib.IKConfig()
+    rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
+
+
+@struct.dataclass
+class ConnectPlan:
+    """Attributes:
+    targets: (steps, 7) joint targets, one per control step (the goal held once reached).
+    needed: () int32 control steps the path takes at `joint_step`.
+    ok: () bool IK, RRT and the time budget all succeeded.
+    ik_ok, rrt_ok: () bool the parts of `ok`.
+    start_free, goal_free: () bool whether the start / IK goal are collision-free.
+    q_goal: (7,) the IK solution.
+    """
+
+    targets: jax.Array
+    needed: jax.Array
+    ok: jax.Array
+    ik_ok: jax.Array
+    rrt_ok: jax.Array
+    start_free: jax.Array
+    goal_free: jax.Array
+    q_goal: jax.Array
+
+
+class Planner:
+    """Connect-segment planner for one scene (resolves names and covering spheres once)."""
+
+    def __init__(self, model: mujoco.MjModel, config: PlannerConfig = PlannerConfig()):
+        self.config = config
+        self.robot = ctl.RobotIndex.from_model(model)
+        self.ik = ik_lib.IK(model, config.ik)
+        self.checker = collision.CollisionChecker(model, margin=config.margin)
+
+    def plan(
+        self, rng: jax.Array, qpos: jax.Array, T_target: jax.Array, attached: jax.Array | int = -1
+    ) -> ConnectPlan:
+        """Plan from the arm configuration in `qpos` (full, places the scene) to `T_target`.
+
+        `attached`: body id of a grasped object that moves with the hand (-1: none). Where the
+        RRT fails the targets follow the straight joint-space line to the IK solution, so a
+        caller that executes them anyway (the hybrid policy) still moves towards the goal;
+        `ok` reports the failure.
+        """
+        cfg = self.config
+        rng_ik, rng_rrt = jax.random.split(rng)
+        q_now = qpos[self.robot.arm_qpos]
+        sol = self.ik.solve(rng_ik, T_target[:3, 3], T_target[:3, :3], q_now, qpos)
+
+        def free(q):
+            return self.checker.free(q, qpos, attached)
+
+        plan = rrt_lib.plan(rng_rrt, q_now, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt)
+        line = jnp.linspace(0.0, 1.0, cfg.rrt.waypoints)[:, None] * (sol.q - q_now) + q_now
+        path = jnp.where(plan.success, plan.path, line)
+        targets, needed = rrt_lib.to_joint_targets(path, cfg.joint_step, cfg.steps)
+        return ConnectPlan(
+            targets=targets,
+            needed=needed,
+            ok=sol.success & plan.success & (needed <= cfg.steps),
+            ik_ok=sol.success,
+            rrt_ok=plan.success,
+            start_free=free(q_now),
+            goal_free=free(sol.q),
+            q_goal=sol.q,
+        )
