@@ -53,9 +53,7 @@ def main(argv=None):
     def one(key):
         k_env, k_plan = jax.random.split(key)
         state = env.reset(k_env)
-        _, _, _, _, plan_ok, diag = gen.plan_stage(
-            k_plan, state, jnp.asarray(0), jnp.asarray(-1.0)
-        )
+        _, _, _, _, plan_ok, diag = gen.plan_stage(k_plan, state, jnp.asarray(0), jnp.asarray(-1.0))
         return plan_ok, diag
 
     fn = jax.jit(jax.vmap(one))

@@ -46,14 +46,16 @@ def evaluate(
     horizon: int,
     log=print,
     rollout=None,
-) -> dict:
-    """Metrics per variant (see the module docstring); `rollout` reuses a compiled one."""
+) -> tuple[dict, dict]:
+    """Metrics per variant (see the module docstring) and, per variant, the qpos trace
+    (T, n, nq) of the first batch of the first seed (the rollout's `trace` environments).
+    `rollout` reuses a compiled one (`make_rollout`)."""
     unknown = [v for v in variants if v not in hsp_lib.VARIANTS]
     if unknown:
         raise ValueError(f"unknown variants {unknown}; choose from {sorted(hsp_lib.VARIANTS)}")
     rollout = rollout or make_rollout(policy, horizon)
     stage_names = [s.name for s in policy.stages]
-    results = {}
+    results, traces = {}, {}
     for variant in variants:
         md = hsp_lib.mode(**hsp_lib.VARIANTS[variant])
         per_seed, finals, wall = [], [], 0.0
@@ -63,8 +65,10 @@ def evaluate(
                 n = min(batch, episodes - start)
                 keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), start), batch)
                 t0 = time.perf_counter()
-                h, _ = jax.device_get(rollout(models, md, keys))
+                h, qpos = jax.device_get(rollout(models, md, keys))
                 wall += time.perf_counter() - t0
+                if variant not in traces and qpos is not None:
+                    traces[variant] = np.asarray(qpos)
                 outs.append(jax.tree.map(lambda x, n=n: np.asarray(x)[:n], h))
             h = jax.tree.map(lambda *x: np.concatenate(x), *outs)
             ok = h.success & ~h.unstable
@@ -90,7 +94,7 @@ def evaluate(
             "episodes_per_s": float(len(ok) / max(wall, 1e-9)),
             "wall_s": wall,
         }
-    return results
+    return results, traces
 
 
 def write_tables(results: dict, out_dir: str | pathlib.Path, meta: dict) -> dict[str, pathlib.Path]:

@@ -1,0 +1,57 @@
+"""Batched evaluation of a trained run's HSP variants: success with a confidence interval,
+per-stage success, mean steps, as markdown, CSV and JSON, plus a few rollout GIFs.
+
+  python evaluate.py --run runs/threading --variants hsp_priv,hsp,hsp_replan --episodes 500 \\
+      --seeds 3
+"""
+
+import argparse
+import sys
+
+from rgen_jax import platform
+
+platform.configure_cpu_flags()
+
+import jax  # noqa: E402
+
+from rgen_jax import hsp as hsp_lib  # noqa: E402
+from rgen_jax import pipeline  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--run", required=True, help="run directory made by train.py")
+    p.add_argument("--variants", default="hsp_priv,hsp,hsp_replan",
+                   help=f"comma-separated, from {','.join(hsp_lib.VARIANTS)}")  # fmt: skip
+    p.add_argument("--episodes", type=int, default=500, help="episodes per seed")
+    p.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
+    p.add_argument("--out", help="output directory (default RUN/eval_<episodes>x<seeds>)")
+    args = p.parse_args(argv)
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        import tasks  # noqa: PLC0415
+
+        cfg = pipeline.load_config(args.run)
+        run = pipeline.Run(args.run, cfg)
+        variants = [v for v in args.variants.split(",") if v]
+        bad = [v for v in variants if v not in hsp_lib.VARIANTS]
+        if bad or not variants:
+            raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
+        if args.episodes < 1 or args.seeds < 1:
+            raise ValueError("--episodes and --seeds must be >= 1")
+        for kind in ("pose", "skill", "term"):
+            if not (run.models / kind).exists():
+                raise FileNotFoundError(f"{run.models / kind} missing: run train.py first")
+        task = tasks.make(cfg.task, cfg.variant)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = args.out or f"{args.run}/eval_{args.episodes}x{args.seeds}"
+    pipeline.step_evaluate(
+        run, task, variants, args.episodes, list(range(args.seeds)), out_dir=out, force=True
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,342 @@
+"""The train.py pipeline: source demos -> skill-mode generation -> HSP training -> evaluation.
+
+A run directory holds every artifact; each step is skipped when its artifact exists, and every
+artifact is written under a temporary name and renamed, so a killed run resumes where it
+stopped (generation also resumes inside the step, from its per-batch parts):
+
+  runs/<task>/config.json            the resolved configuration
+  runs/<task>/source.hdf5            scripted source demos (or a copy of --source)
+  runs/<task>/generated.hdf5         skill-mode dataset (+ generated.stats.json)
+  runs/<task>/models/<kind>/         orbax checkpoints: K stage models of each kind
+  runs/<task>/models/history.json    BC loss curves (+ losses.png)
+  runs/<task>/eval/results.{md,csv,json}, eval/videos/*.gif
+"""
+
+import dataclasses
+import json
+import pathlib
+import shutil
+import time
+
+import jax
+import numpy as np
+
+from rgen_jax import checkpoint, evaluation
+from rgen_jax import hsp as hsp_lib
+from rgen_jax import networks as nets
+from rgen_jax.datagen import source as src_lib
+from rgen_jax.demos import hdf5
+from rgen_jax.learn import bc
+
+STATE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
+IMAGE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+
+
+@dataclasses.dataclass(frozen=True)
+class PipelineConfig:
+    """Attributes (defaults: the paper's setting, for a GPU):
+    task: registered task name.
+    n_source: scripted source demos (paper: 10).
+    source_variant: reset range of the source demos.
+    variant: reset range of generation and evaluation (paper: D2).
+    num_generate: skill-mode demos to generate (paper: 1000).
+    gen_batch: generation attempts per jitted batch.
+    max_attempts: generation gives up after this many attempts.
+    obs: "image" (84x84 cameras + proprioception, the paper) or "state" (privileged object
+      state + proprioception; fast, for CPUs).
+    hidden: trunk MLP widths of every model.
+    bc_steps, bc_batch, bc_lr: behaviour-cloning schedule of every model.
+    variants: HSP variants evaluated.
+    eval_episodes, eval_seeds, eval_batch: evaluation size.
+    horizon: evaluation horizon (control steps).
+    videos: rollout GIFs written per variant.
+    seed: seed of every step.
+    """
+
+    task: str = "threading"
+    n_source: int = 10
+    source_variant: str = "D0"
+    variant: str = "D2"
+    num_generate: int = 1000
+    gen_batch: int = 1024
+    max_attempts: int = 200_000
+    obs: str = "image"
+    hidden: tuple[int, ...] = (512, 512)
+    bc_steps: int = 20_000
+    bc_batch: int = 256
+    bc_lr: float = 1e-4
+    variants: tuple[str, ...] = ("hsp_priv", "hsp", "hsp_replan")
+    eval_episodes: int = 500
+    eval_seeds: tuple[int, ...] = (0, 1, 2)
+    eval_batch: int = 500
+    horizon: int = 400
+    videos: int = 2
+    seed: int = 0
+
+
+PRESETS = {
+    "paper": {},
+    # Tiny sizes: the whole pipeline on a 2-core CPU (state observations, D0 resets).
+    "smoke": dict(
+        n_source=2,
+        variant="D0",
+        num_generate=2,
+        gen_batch=4,
+        max_attempts=64,
+        obs="state",
+        hidden=(64, 64),
+        bc_steps=300,
+        bc_batch=64,
+        bc_lr=1e-3,
+        eval_episodes=2,
+        eval_seeds=(0,),
+        eval_batch=2,
+        videos=1,
+    ),
+}
+
+
+def resolve(preset: str, overrides: dict) -> PipelineConfig:
+    """The preset's config with `overrides` (field -> value, strings parsed to field types)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
+    fields = {f.name: f for f in dataclasses.fields(PipelineConfig)}
+    values = dict(PRESETS[preset])
+    base = PipelineConfig()
+    for key, raw in overrides.items():
+        if key not in fields:
+            raise ValueError(f"unknown setting {key!r}; settings: {sorted(fields)}")
+        default = getattr(base, key)
+        try:
+            if isinstance(default, tuple):
+                items = [x for x in str(raw).split(",") if x]
+                kind = type(default[0]) if default else str
+                values[key] = tuple(kind(x) for x in items)
+            elif isinstance(raw, str):
+                values[key] = type(default)(raw)
+            else:
+                values[key] = raw
+        except ValueError as err:
+            raise ValueError(f"setting {key}={raw!r}: {err}") from err
+    cfg = dataclasses.replace(base, **values)
+    if cfg.obs not in ("image", "state"):
+        raise ValueError(f"obs must be 'image' or 'state', got {cfg.obs!r}")
+    bad = [v for v in cfg.variants if v not in hsp_lib.VARIANTS]
+    if bad:
+        raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
+    for key in ("n_source", "num_generate", "gen_batch", "bc_steps", "eval_episodes", "horizon"):
+        if getattr(cfg, key) < 1:
+            raise ValueError(f"{key} must be >= 1")
+    return cfg
+
+
+class Run:
+    """The run directory of one pipeline configuration."""
+
+    def __init__(self, root: str | pathlib.Path, cfg: PipelineConfig):
+        self.root, self.cfg = pathlib.Path(root), cfg
+        self.source = self.root / "source.hdf5"
+        self.generated = self.root / "generated.hdf5"
+        self.models = self.root / "models"
+        self.eval = self.root / "eval"
+
+    def write_config(self) -> None:
+        """Store the resolved config; refuse a run directory made with another one."""
+        path = self.root / "config.json"
+        mine = dataclasses.asdict(self.cfg)
+        if path.exists():
+            theirs = json.loads(path.read_text())
+            diff = sorted(k for k in mine if json.dumps(mine[k]) != json.dumps(theirs.get(k)))
+            if diff:
+                raise ValueError(
+                    f"{self.root} was made with other settings ({', '.join(diff)}); "
+                    "use another --run or delete it"
+                )
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name("config.json.tmp")
+        tmp.write_text(json.dumps(mine, indent=2))
+        tmp.replace(path)
+
+
+def load_config(root: str | pathlib.Path) -> PipelineConfig:
+    path = pathlib.Path(root) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{root} is not a run directory (no config.json)")
+    raw = json.loads(path.read_text())
+    fields = {f.name for f in dataclasses.fields(PipelineConfig)}
+    return PipelineConfig(
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k in fields}
+    )
+
+
+# -- Steps ----------------------------------------------------------------------------------------
+
+
+def step_source(run: Run, source: str | None, log=print) -> None:
+    cfg = run.cfg
+    if run.source.exists():
+        log(f"[source] {run.source} exists, skipped")
+        return
+    if source is not None:
+        hdf5.validate(source)
+        tmp = run.source.with_name("source.hdf5.tmp")
+        shutil.copyfile(source, tmp)
+        tmp.replace(run.source)
+        log(f"[source] copied {source}")
+        return
+    from rgen_jax.demos import collect  # noqa: PLC0415
+
+    argv = ["--task", cfg.task, "--num", str(cfg.n_source), "--variant", cfg.source_variant,
+            "--batch", str(min(16, max(cfg.n_source, 2))), "--seed", str(cfg.seed),
+            "--no-cameras", "--out", str(run.source)]  # fmt: skip
+    if collect.main(argv) != 0:
+        raise RuntimeError("source demo collection failed (see above)")
+
+
+def step_generate(run: Run, log=print) -> None:
+    cfg = run.cfg
+    if run.generated.exists():
+        log(f"[generate] {run.generated} exists, skipped")
+        return
+    from rgen_jax.datagen import __main__ as gen  # noqa: PLC0415
+
+    argv = ["--task", cfg.task, "--source", str(run.source), "--num", str(cfg.num_generate),
+            "--variant", cfg.variant, "--mode", "skill", "--batch", str(cfg.gen_batch),
+            "--seed", str(cfg.seed), "--max-attempts", str(cfg.max_attempts),
+            "--out", str(run.generated)]  # fmt: skip
+    code = gen.main(argv)
+    if code != 0:
+        raise RuntimeError(f"skill-mode generation failed (exit {code}, see above)")
+
+
+def net_config(cfg: PipelineConfig, task) -> nets.NetConfig:
+    if cfg.obs == "state":
+        return nets.NetConfig(cameras=(), lowdim=STATE_LOWDIM, hidden=cfg.hidden)
+    cams = tuple(f"{c}_image" for c in task.cameras)
+    return nets.NetConfig(cameras=cams, lowdim=IMAGE_LOWDIM, hidden=cfg.hidden)
+
+
+def render_images(env, demos: list[dict], batch: int = 1024) -> None:
+    """Fill each demo's obs with camera images rendered from its stored states (in place)."""
+    nq = env.mj_model.nq
+    render = jax.jit(jax.vmap(lambda q: env.renderer.render(env.posed(q))))
+    for d in demos:
+        qpos = np.asarray(d["states"])[:, :nq]
+        imgs = {c: [] for c in env.renderer.cameras}
+        for i in range(0, len(qpos), batch):
+            out = jax.device_get(render(qpos[i : i + batch]))
+            for c, parts in imgs.items():
+                parts.append(np.asarray(out[c].rgb))
+        for c, parts in imgs.items():
+            d["obs"][f"{c}_image"] = np.concatenate(parts)
+
+
+def step_train(run: Run, task, log=print) -> None:
+    cfg = run.cfg
+    kinds = (nets.POSE, nets.SKILL, nets.TERM)
+    if all((run.models / k).exists() for k in kinds):
+        log(f"[train] {run.models} exists, skipped")
+        return
+    demos, _ = hdf5.read_demos(run.generated)
+    ncfg = net_config(cfg, task)
+    if ncfg.cameras:
+        env = task.make_env()
+        log(f"[train] rendering {sum(len(d['actions']) for d in demos)} frames of {ncfg.cameras}")
+        render_images(env, demos)
+    per_stage = bc.stage_samples(demos, task.stages(), ncfg.cameras + ncfg.lowdim)
+    hist_path = run.models / "history.json"
+    histories = json.loads(hist_path.read_text()) if hist_path.exists() else {}
+    bcfg = bc.BCConfig(steps=cfg.bc_steps, batch_size=cfg.bc_batch, lr=cfg.bc_lr, seed=cfg.seed,
+                       log_every=max(1, min(500, cfg.bc_steps // 4)),
+                       augment_pad=4 if ncfg.cameras else 0)  # fmt: skip
+    run.models.mkdir(parents=True, exist_ok=True)
+    for kind in kinds:
+        if (run.models / kind).exists():
+            log(f"[train] {kind} models exist, skipped")
+            continue
+        models = []
+        for k, stage in enumerate(task.stages()):
+            samples = per_stage[k][kind]
+            rng = np.random.default_rng(cfg.seed + k)
+            train_set, val_set = bc.split_by_demo(samples, bcfg.val_fraction, rng)
+            pos_weight = 1.0
+            if kind == nets.TERM:
+                n_pos = max(int(train_set["label"].sum()), 1)
+                pos_weight = float((len(train_set["label"]) - n_pos) / n_pos)
+            model = bc.make_model(kind, ncfg, train_set, cfg.seed + k)
+            name = f"{kind}/{stage.name}"
+            log(f"[train] {name}: {len(train_set['demo'])} samples ({cfg.bc_steps} steps)")
+            t0 = time.perf_counter()
+            model, history = bc.train(
+                model, bc.make_loss(kind, ncfg, pos_weight), train_set, val_set, bcfg,
+                log=lambda s, name=name: log(f"[train] {name} {s}"),
+            )  # fmt: skip
+            histories[name] = history
+            log(f"[train] {name}: {time.perf_counter() - t0:.1f} s")
+            models.append(model)
+        tmp = run.models / f".{kind}.tmp"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        checkpoint.save_stage_models(tmp, models, {"obs": cfg.obs, "task": cfg.task})
+        tmp.rename(run.models / kind)
+        hist_tmp = hist_path.with_name("history.json.tmp")
+        hist_tmp.write_text(json.dumps(histories, indent=2))
+        hist_tmp.replace(hist_path)
+    bc.plot_history(run.models / "losses.png", histories)
+
+
+def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
+    """(HSP, Models) rebuilt from the run directory alone (checkpoints + source demos)."""
+    cfg = run.cfg
+    graphdefs, states, ncfg = {}, {}, None
+    for kind in (nets.POSE, nets.SKILL, nets.TERM):
+        graphdefs[kind], states[kind], ncfg, meta = checkpoint.load_stage_models(run.models / kind)
+        if meta["n_stages"] != len(task.stages()):
+            raise ValueError(f"{run.models / kind} has {meta['n_stages']} stages, task has "
+                             f"{len(task.stages())}")  # fmt: skip
+    demos, _ = hdf5.read_demos(run.source)
+    cams = task.cameras if ncfg.cameras else ()
+    task.env_config = dataclasses.replace(task.env_config, cameras=cams, terminate_on_success=False)
+    ccfg = task.env_config.controller
+    sources = src_lib.build_sources(
+        demos, task.stages(), ccfg.max_delta_pos, ccfg.max_delta_rot,
+        np.random.default_rng(cfg.seed), skill_only=True,
+    )  # fmt: skip
+    env = task.make_env()
+    policy = hsp_lib.HSP(task, env, sources, graphdefs, ncfg, hsp_config)
+    return policy, hsp_lib.Models(pose=states["pose"], skill=states["skill"], term=states["term"])
+
+
+def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_dir=None,
+                  force=False, log=print) -> dict | None:  # fmt: skip
+    cfg = run.cfg
+    out = pathlib.Path(out_dir) if out_dir else run.eval
+    if (out / "results.json").exists() and not force:
+        log(f"[evaluate] {out / 'results.json'} exists, skipped")
+        return None
+    variants = list(variants or cfg.variants)
+    policy, models = load_policy(run, task)
+    horizon = cfg.horizon
+    episodes = episodes or cfg.eval_episodes
+    batch = min(cfg.eval_batch, episodes)
+    t0 = time.perf_counter()
+    rollout = evaluation.make_rollout(policy, horizon, trace=min(cfg.videos, batch))
+    results, traces = evaluation.evaluate(
+        policy, models, variants, episodes, list(seeds or cfg.eval_seeds), batch, horizon,
+        log=lambda s: log(f"[evaluate] {s}"), rollout=rollout,
+    )  # fmt: skip
+    meta = {"task": cfg.task, "variant": cfg.variant, "obs": cfg.obs, "horizon": horizon,
+            "device": jax.devices()[0].device_kind, "batch": batch,
+            "date": time.strftime("%Y-%m-%d"),
+            "wall_s_with_compile": round(time.perf_counter() - t0, 1)}  # fmt: skip
+    paths = evaluation.write_tables(results, out, meta)
+    log((out / "results.md").read_text())
+    if traces:
+        from rgen_jax.sim import render as render_lib  # noqa: PLC0415
+
+        renderer = render_lib.Renderer(task.model, task.cameras)
+        for variant, qpos in traces.items():
+            evaluation.save_videos(policy.env, renderer, qpos, out / "videos", variant)
+    log(f"[evaluate] wrote {', '.join(str(p) for p in paths.values())}")
+    return results

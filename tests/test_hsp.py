@@ -1,0 +1,125 @@
+"""The hybrid policy's state machine: predictions, replanning threshold, phase transitions."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+import tasks
+from rgen_jax import geometry
+from rgen_jax import hsp as hsp_lib
+from rgen_jax import networks as nets
+from rgen_jax.datagen import source as src_lib
+from rgen_jax.sim.env import EnvConfig
+
+CFG = nets.NetConfig(cameras=(), lowdim=("robot0_eef_pos",), hidden=(8,))
+
+
+def _constant_pose_model(pos):
+    """A pose model whose output is `pos` with identity rotation, whatever it observes."""
+    m = nets.HSPNet(nets.POSE, CFG, 3, nnx.Rngs(0))
+    m.out.kernel[...] = jnp.zeros_like(m.out.kernel[...])
+    m.out.bias[...] = jnp.array([0, 0, 0, 1.0, 0, 0, 0, 1.0, 0])
+    m.pos_mean[...] = jnp.asarray(pos, jnp.float32)
+    return m
+
+
+def _stack(models):
+    states = [nnx.split(m)[1] for m in models]
+    return nnx.split(models[0])[0], jax.tree.map(lambda *x: jnp.stack(x), *states)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    task = tasks.make(
+        "threading", "D0", env_config=EnvConfig(cameras=(), terminate_on_success=False)
+    )
+    env = task.make_env()
+    K = len(task.stages())
+    # One "source": per stage an initiation pose 10 cm above the reference object.
+    T_obj = np.tile(np.eye(4), (1, K, 1, 1))
+    T_eef = np.tile(np.eye(4), (1, K, 3, 1, 1))
+    T_eef[..., 2, 3] = 0.1
+    sources = src_lib.SourceSegments(
+        T_world_eef=jnp.asarray(T_eef, jnp.float32),
+        gripper=-jnp.ones((1, K, 3)),
+        length=jnp.full((1, K), 3, jnp.int32),
+        T_world_obj=jnp.asarray(T_obj, jnp.float32),
+        start=jnp.zeros((1, K), jnp.int32),
+    )
+    gd_pose, pose = _stack([_constant_pose_model([0.1, 0.2, 0.9]) for _ in range(K)])
+    gd_skill, skill = _stack([nets.HSPNet(nets.SKILL, CFG, 3, nnx.Rngs(k)) for k in range(K)])
+    gd_term, term = _stack([nets.HSPNet(nets.TERM, CFG, 3, nnx.Rngs(k)) for k in range(K)])
+    graphdefs = {nets.POSE: gd_pose, nets.SKILL: gd_skill, nets.TERM: gd_term}
+    policy = hsp_lib.HSP(task, env, sources, graphdefs, CFG)
+    models = hsp_lib.Models(pose=pose, skill=skill, term=term)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    return task, policy, models, state
+
+
+def test_stage_start_predicts_with_the_teacher_or_the_learned_model(setup):
+    task, policy, models, state = setup
+    h = policy.init(jax.random.PRNGKey(1), state)
+    predict = jax.jit(policy._predict)
+    priv = predict(models, hsp_lib.mode(priv_pose=True), h, state)
+    needle = task.model.body(task.stages()[0].reference_object).id
+    T_needle = geometry.pose_matrix(state.data.xpos[needle], state.data.xmat[needle].reshape(3, 3))
+    np.testing.assert_allclose(priv.target, T_needle @ geometry.pose_matrix(
+        jnp.array([0, 0, 0.1]), jnp.eye(3)), atol=1e-5)  # fmt: skip
+    assert bool(priv.need_plan) and not bool(priv.need_pose)
+    learned = predict(models, hsp_lib.mode(), h, state)
+    np.testing.assert_allclose(learned.target[:3, 3], [0.1, 0.2, 0.9], atol=1e-5)
+    np.testing.assert_allclose(learned.target[:3, :3], np.eye(3), atol=1e-6)
+
+
+def test_replanning_triggers_exactly_above_the_threshold(setup):
+    """In transit the learned prediction (0.1, 0.2, 0.9) is compared with the current target by
+    the paper's distance: a target 4.9 cm away keeps the plan, 5.1 cm away replans."""
+    _, policy, models, state = setup
+    predict = jax.jit(policy._predict)
+    h = policy.init(jax.random.PRNGKey(1), state).replace(need_pose=jnp.zeros((), bool))
+    for offset, expect in ((0.049, False), (0.051, True)):
+        target = geometry.pose_matrix(jnp.array([0.1, 0.2, 0.9 + offset]), jnp.eye(3))
+        hh = h.replace(target=target)
+        out = predict(models, hsp_lib.mode(replan=True), hh, state)
+        assert bool(out.need_plan) == expect, offset
+        assert int(out.replans) == int(expect)
+        np.testing.assert_allclose(out.target[2, 3], 0.9 if expect else 0.9 + offset, atol=1e-6)
+        # Without replanning (or with the teacher) nothing changes in transit.
+        for md in (hsp_lib.mode(), hsp_lib.mode(priv_pose=True, replan=True)):
+            assert not bool(predict(models, md, hh, state).need_plan)
+
+
+def test_phases_advance_connect_skill_next_stage_done(setup):
+    """Connect ends settle_steps after the path; a terminated skill starts the next stage's
+    connect; the last stage's termination ends the episode."""
+    task, policy, models, state = setup
+    K = len(task.stages())
+    advance = jax.jit(policy._advance)
+    md = hsp_lib.mode()
+    h = policy.init(jax.random.PRNGKey(1), state).replace(
+        need_pose=jnp.zeros((), bool), needed=jnp.asarray(3)
+    )
+    settle = policy.config.settle_steps
+    for t in range(3 + settle - 1):
+        h = advance(models, md, h, state)
+        assert int(h.phase) == hsp_lib.CONNECT, t
+    h = advance(models, md, h, state)
+    assert int(h.phase) == hsp_lib.SKILL
+    # Nothing is grasped at a reset: the hand-crafted grasp termination keeps the skill going.
+    h2 = advance(models, md, h, state)
+    assert int(h2.phase) == hsp_lib.SKILL and int(h2.stage) == 0
+    # Force each stage's termination to fire.
+    policy._terms, saved = [lambda d: jnp.ones((), bool)] * K, policy._terms
+    try:
+        advance = jax.jit(policy._advance)
+        h3 = advance(models, md, h, state)
+        assert int(h3.stage) == 1 and int(h3.phase) == hsp_lib.CONNECT
+        assert bool(h3.need_pose) and h3.stage_done.tolist() == [True, False]
+        h3 = h3.replace(phase=jnp.asarray(hsp_lib.SKILL), need_pose=jnp.zeros((), bool))
+        h4 = advance(models, md, h3, state)
+        assert int(h4.stage) == K and int(h4.phase) == hsp_lib.DONE
+        assert h4.stage_done.tolist() == [True, True] and not bool(h4.need_pose)
+    finally:
+        policy._terms = saved

@@ -1,0 +1,80 @@
+"""Train a Hybrid Skill Policy for one task, end to end, into a run directory.
+
+  python train.py --task threading --preset smoke        # a 2-core CPU, minutes
+  python train.py --task threading                        # the paper's setting, one GPU
+
+Steps (each skipped when its artifact exists, so a killed run resumes): scripted source demos
+-> skill-mode generation -> behaviour cloning of the per-stage initiation, skill and
+termination models -> batched evaluation of the HSP variants. See rgen_jax/pipeline.py for
+the run directory's layout. `--set key=value` overrides any setting of the preset
+(e.g. `--set num_generate=200 --set obs=state`).
+"""
+
+import argparse
+import sys
+
+from rgen_jax import platform
+
+platform.configure_cpu_flags()
+
+import jax  # noqa: E402
+
+from rgen_jax import pipeline  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", required=True)
+    p.add_argument("--preset", default="paper", help=f"one of {sorted(pipeline.PRESETS)}")
+    p.add_argument("--run", help="run directory (default runs/<task> or runs/<task>_<preset>)")
+    p.add_argument("--source", help="use these source demos (robomimic HDF5) instead of scripts")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--steps",
+        default="source,generate,train,evaluate",
+        help="comma-separated subset of the steps to run",
+    )
+    args = p.parse_args(argv)
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        import tasks  # noqa: PLC0415 (the CLI is the composition root)
+
+        if args.task not in tasks.REGISTRY:
+            raise ValueError(f"unknown task {args.task!r}; choose from {sorted(tasks.REGISTRY)}")
+        overrides = {}
+        for item in args.set:
+            if "=" not in item:
+                raise ValueError(f"--set needs KEY=VALUE, got {item!r}")
+            key, value = item.split("=", 1)
+            overrides[key] = value
+        overrides["task"] = args.task
+        cfg = pipeline.resolve(args.preset, overrides)
+        steps = [s for s in args.steps.split(",") if s]
+        known = ("source", "generate", "train", "evaluate")
+        if not steps or any(s not in known for s in steps):
+            raise ValueError(f"--steps must be a comma-separated subset of {','.join(known)}")
+        default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")
+        run = pipeline.Run(args.run or default_run, cfg)
+        run.write_config()
+        task = tasks.make(cfg.task, cfg.variant)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"run directory: {run.root}")
+    try:
+        if "source" in steps:
+            pipeline.step_source(run, args.source)
+        if "generate" in steps:
+            pipeline.step_generate(run)
+        if "train" in steps:
+            pipeline.step_train(run, task)
+        if "evaluate" in steps:
+            pipeline.step_evaluate(run, task)
+    except RuntimeError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
