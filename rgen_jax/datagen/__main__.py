@@ -203,7 +203,12 @@ def main(argv=None) -> int:
     else:
         config = skill.SkillGenConfig(selection=args.selection)
     stats = generate(task, sources, config, args, parts)
+    stats_path = out.with_suffix(".stats.json")
     if stats["kept"] < args.num:
+        # The statistics of a short run still tell the success rates (marked incomplete).
+        tmp = stats_path.with_name(stats_path.name + ".tmp")
+        tmp.write_text(json.dumps({"complete": False, "mode": args.mode, **stats}, indent=2))
+        os.replace(tmp, stats_path)
         print(
             f"error: only {stats['kept']} of {args.num} demos in {stats['attempts']} attempts; "
             f"parts kept in {parts} (raise --max-attempts and run again to resume)",
@@ -244,9 +249,8 @@ def main(argv=None) -> int:
         },
     }
     hdf5.write_demos(out, kept[: args.num], env_args, overwrite=args.overwrite)
-    stats_path = out.with_suffix(".stats.json")
     tmp = stats_path.with_name(stats_path.name + ".tmp")
-    tmp.write_text(json.dumps(env_args["generation"], indent=2))
+    tmp.write_text(json.dumps({"complete": True, **env_args["generation"]}, indent=2))
     os.replace(tmp, stats_path)
     for f in parts.glob("*"):
         f.unlink()
