@@ -11,7 +11,7 @@ import pytest
 import tasks
 from rgen_jax import geometry
 from rgen_jax.datagen import __main__ as datagen_cli
-from rgen_jax.datagen import mimicgen, skill
+from rgen_jax.datagen import mimicgen
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
 from rgen_jax.sim import EnvConfig
@@ -205,39 +205,3 @@ def test_replay_rejects_mismatched_stages(env):
     )
     with pytest.raises(ValueError, match="reference objects"):
         mimicgen.MimicGenReplay(env, (0,), seg)
-
-
-@pytest.mark.slow
-def test_skill_mode_plans_to_each_initiation_pose_then_runs_the_skill(threading_source):
-    """Skill mode in the source's own scene (noise off): IK and RRT-connect succeed for every
-    stage, the connect segment ends at the initiation pose, the skill grasps the needle, and
-    every step carries its phase and stage (the HSP supervision)."""
-    task, env, keys, path = threading_source
-    demos, _ = hdf5.read_demos(path)
-    ccfg = env.config.controller
-    sources = src_lib.build_sources(
-        demos,
-        task.stages(),
-        ccfg.max_delta_pos,
-        ccfg.max_delta_rot,
-        np.random.default_rng(0),
-        skill_only=True,
-    )
-    # The skill starts where grip_site comes within `approach` of the reference object.
-    assert int(sources.start[0, 0]) > 0
-    cfg = skill.SkillGenConfig(action_noise=0.0)
-    gen = skill.SkillGen(task, env, sources, cfg)
-    out = jax.jit(jax.vmap(gen.episode))(keys)
-    records, success, unstable, phase, stage, plan = jax.device_get(out)
-    init_pose = plan["init_pose"]
-    assert bool(plan["plan_ok"].all()), plan
-    assert not unstable[0].any()
-    eef = records["datagen_info"]["eef_pose"][0]
-    for k in range(2):
-        first_skill = int(np.argmax((phase[0] == 1) & (stage[0] == k)))
-        assert np.all(phase[0][stage[0] == k][: cfg.connect_steps] == 0)
-        err = np.linalg.norm(eef[first_skill, :3, 3] - init_pose[0, k, :3, 3])
-        assert err < 0.01, f"stage {k}: connect ended {err:.4f} m from the initiation pose"
-    grasp = np.asarray(records["datagen_info"]["subtask_term_signals"]["grasp_needle"][0])
-    assert grasp[stage[0] == 0].any(), "the grasp skill did not grasp the needle"
-    assert len(phase[0]) == gen.n_steps

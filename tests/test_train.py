@@ -1,0 +1,137 @@
+"""train.py end to end on the smoke preset; resumption; checkpoints; evaluate.py; bad input."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import evaluate
+import tasks
+import train
+from rgen_jax import checkpoint, pipeline
+from rgen_jax import networks as nets
+from rgen_jax.demos import hdf5
+
+# One generated demo keeps the CPU run short (threading skill mode succeeds in a few % of the
+# attempts at D0 today; with this seed the first success comes in the third batch of four).
+SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1"]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs") / "threading_smoke"
+    assert train.main([*SMOKE, "--run", str(root)]) == 0
+    return root
+
+
+@pytest.mark.slow
+def test_smoke_pipeline_writes_every_artifact(smoke_run):
+    root = smoke_run
+    for rel in (
+        "config.json",
+        "source.hdf5",
+        "generated.hdf5",
+        "generated.stats.json",
+        "models/pose",
+        "models/skill",
+        "models/term",
+        "models/history.json",
+        "models/losses.png",
+        "eval/results.md",
+        "eval/results.csv",
+        "eval/results.json",
+    ):
+        assert (root / rel).exists(), rel
+    assert list((root / "eval" / "videos").glob("*.gif"))
+    res = json.loads((root / "eval" / "results.json").read_text())["results"]
+    assert set(res) == {"hsp_priv", "hsp", "hsp_replan"}
+    for r in res.values():
+        assert 0.0 <= r["success"] <= 1.0 and r["episodes"] == 2
+        assert r["plans_per_episode"] >= 1.0  # every episode planned its first connect segment
+    history = json.loads((root / "models" / "history.json").read_text())
+    assert {"pose/grasp_needle", "skill/thread", "term/thread"} <= set(history)
+
+
+@pytest.mark.slow
+def test_generated_skill_data_starts_each_skill_at_its_initiation_pose(smoke_run):
+    """Skill mode: each stage's connect segment ends at the planned initiation pose (within the
+    joint controller's settling error) and the first skill grasps the needle."""
+    demos, args = hdf5.read_demos(smoke_run / "generated.hdf5")
+    assert args["generation"]["mode"] == "skill"
+    demo = demos[0]
+    info = demo["skill_info"]
+    eef = np.asarray(demo["datagen_info"]["eef_pose"])
+    connect = args["generation"]["connect_steps"]
+    for k in range(2):
+        # Every stage begins with its full connect segment (phase 0), then the skill (1).
+        assert np.all(info["phase"][info["stage"] == k][:connect] == 0)
+        first = int(np.argmax((info["phase"] == 1) & (info["stage"] == k)))
+        err = np.linalg.norm(eef[first, :3, 3] - info["init_pose"][k, :3, 3])
+        assert err < 0.02, (k, err)
+    grasp = np.asarray(demo["datagen_info"]["subtask_term_signals"]["grasp_needle"])
+    assert grasp[info["stage"] == 0].any()
+
+
+@pytest.mark.slow
+def test_second_run_skips_finished_steps_and_checkpoints_reload(smoke_run, capsys):
+    before = {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()}
+    assert train.main([*SMOKE, "--run", str(smoke_run)]) == 0
+    out = capsys.readouterr().out
+    for step in ("source", "generate", "train", "evaluate"):
+        assert f"[{step}]" in out and "skipped" in out.split(f"[{step}]")[1].split("\n")[0]
+    after = {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()}
+    assert before == after
+    # The skill checkpoint rebuilds the policy alone and gives identical actions.
+    cfg = pipeline.load_config(smoke_run)
+    run = pipeline.Run(smoke_run, cfg)
+    graphdef, stacked, ncfg, meta = checkpoint.load_stage_models(run.models / "skill")
+    assert meta["n_stages"] == 2 and meta["obs"] == "state"
+    task = tasks.make("threading", "D0")
+    demos, _ = hdf5.read_demos(run.generated)
+    obs = {k: jnp.asarray(np.asarray(demos[0]["obs"][k])[:5]) for k in ncfg.lowdim}
+    graphdef2, stacked2, _, _ = checkpoint.load_stage_models(run.models / "skill")
+    for k in range(len(task.stages())):
+        a = jax.vmap(checkpoint.stage_model(graphdef, stacked, k))(obs)
+        b = jax.vmap(checkpoint.stage_model(graphdef2, stacked2, k))(obs)
+        np.testing.assert_array_equal(a, b)
+        actions = jax.vmap(lambda o, n=ncfg: nets.gmm_mode(n, o))(a)
+        assert actions.shape == (5, 7) and np.all(np.abs(actions) <= 1.0)
+
+
+@pytest.mark.slow
+def test_evaluate_cli_writes_a_fresh_table(smoke_run, tmp_path):
+    out = tmp_path / "ev"
+    code = evaluate.main(
+        ["--run", str(smoke_run), "--variants", "hsp_priv", "--episodes", "2", "--seeds", "1",
+         "--out", str(out)]  # fmt: skip
+    )
+    assert code == 0
+    res = json.loads((out / "results.json").read_text())
+    assert list(res["results"]) == ["hsp_priv"]
+    assert "| hsp_priv |" in (out / "results.md").read_text()
+
+
+def test_bad_flags_fail_cleanly(tmp_path, capsys):
+    run = tmp_path / "r"
+    assert train.main(["--task", "nope", "--run", str(run)]) == 2
+    assert "unknown task" in capsys.readouterr().err
+    assert train.main(["--task", "threading", "--preset", "huge", "--run", str(run)]) == 2
+    assert "unknown preset" in capsys.readouterr().err
+    assert train.main(["--task", "threading", "--set", "bc_stepz=3", "--run", str(run)]) == 2
+    assert "unknown setting 'bc_stepz'" in capsys.readouterr().err
+    assert train.main(["--task", "threading", "--set", "obs=lidar", "--run", str(run)]) == 2
+    assert "obs must be" in capsys.readouterr().err
+    assert train.main(["--task", "threading", "--set", "variants=hsp,foo", "--run", str(run)]) == 2
+    assert "unknown variants" in capsys.readouterr().err
+    assert not run.exists()  # nothing written for bad input
+    # A run directory made with other settings is refused, not overwritten.
+    assert train.main(["--task", "threading", "--preset", "smoke", "--run", str(run),
+                       "--steps", "nothing"]) == 2  # fmt: skip
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"task": "threading", "num_generate": 5}))
+    assert train.main(["--task", "threading", "--preset", "smoke", "--run", str(run)]) == 2
+    assert "made with other settings" in capsys.readouterr().err
+    assert evaluate.main(["--run", str(tmp_path / "missing")]) == 2
+    assert "not a run directory" in capsys.readouterr().err
