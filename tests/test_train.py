@@ -101,16 +101,21 @@ def test_second_run_skips_finished_steps_and_checkpoints_reload(smoke_run, capsy
 
 
 @pytest.mark.slow
-def test_evaluate_cli_writes_a_fresh_table(smoke_run, tmp_path):
+def test_evaluate_cli_checks_its_input(smoke_run, tmp_path, capsys):
+    """evaluate.py refuses unknown variants, empty sizes and runs without models, writing
+    nothing. (A full evaluate.py run compiles the rollout again, minutes on a CPU: CI leaves it
+    to the smoke pipeline, whose evaluation step is the same `pipeline.step_evaluate`.)"""
     out = tmp_path / "ev"
-    code = evaluate.main(
-        ["--run", str(smoke_run), "--variants", "hsp_priv", "--episodes", "2", "--seeds", "1",
-         "--out", str(out)]  # fmt: skip
-    )
-    assert code == 0
-    res = json.loads((out / "results.json").read_text())
-    assert list(res["results"]) == ["hsp_priv"]
-    assert "| hsp_priv |" in (out / "results.md").read_text()
+    assert evaluate.main(["--run", str(smoke_run), "--variants", "hsp,nope", "--out", str(out)]) == 2
+    assert "unknown variants ['nope']" in capsys.readouterr().err
+    assert evaluate.main(["--run", str(smoke_run), "--episodes", "0", "--out", str(out)]) == 2
+    assert "must be >= 1" in capsys.readouterr().err
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "config.json").write_text((smoke_run / "config.json").read_text())
+    assert evaluate.main(["--run", str(bare), "--out", str(out)]) == 2
+    assert "run train.py first" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_bad_flags_fail_cleanly(tmp_path, capsys):

@@ -80,6 +80,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
     plan_hits = np.zeros(len(task.stages()), np.int64)
+    unstable_at: dict[str, int] = {}  # "stage <k> phase <p>" of the first unstable step
     done = sorted(parts.glob("batch_*.hdf5"))
     for path in done:
         _, part_args = _read_part(path)
@@ -88,6 +89,8 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
             stats[key] += b[key]
         stage_hits += np.asarray(b["stage_hits"], np.int64)
         plan_hits += np.asarray(b.get("plan_hits", [0] * len(plan_hits)), np.int64)
+        for where, n in b.get("unstable_at", {}).items():
+            unstable_at[where] = unstable_at.get(where, 0) + n
     if done:
         log(f"resuming: {len(done)} batches, {stats['kept']} demos kept so far")
     bar = tqdm.tqdm(total=args.num, initial=min(stats["kept"], args.num), desc="demos", unit="demo")
@@ -114,6 +117,12 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
             demos.append(demo)
         hits = _stage_hits(task, records, success).sum(axis=0)
         plans = np.asarray(extra["plan_ok"]).sum(axis=0) if extra else np.zeros_like(hits)
+        where = {}
+        if extra:
+            for i in np.flatnonzero(unstable.any(axis=1)):
+                t = int(np.argmax(unstable[i]))
+                key = f"stage {int(extra['stage'][i, t])} phase {int(extra['phase'][i, t])}"
+                where[key] = where.get(key, 0) + 1
         batch_stats = {
             "attempts": int(args.batch),
             "successes": int(success.any(axis=1).sum()),
@@ -122,6 +131,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
             "wall_s": wall,
             "stage_hits": hits.tolist(),
             "plan_hits": plans.tolist(),
+            "unstable_at": where,
         }
         part_args = {"task": task.name, "variant": task.variant, "batch_stats": batch_stats}
         hdf5.write_demos(parts / f"batch_{batch_idx:05d}.hdf5", demos, part_args, overwrite=True)
@@ -129,6 +139,8 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
             stats[key] += batch_stats[key]
         stage_hits += hits
         plan_hits += plans
+        for key, n in where.items():
+            unstable_at[key] = unstable_at.get(key, 0) + n
         batch_idx += 1
         bar.update(min(stats["kept"], args.num) - bar.n)
         bar.set_postfix(success=f"{stats['successes'] / stats['attempts']:.1%}")
@@ -139,6 +151,8 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dic
     }
     stats["success_rate"] = stats["successes"] / max(stats["attempts"], 1)
     if args.mode == "skill":
+        # Where blow-ups start (phase 0 connect, 1 skill, 2 holding), to tell planner from skill.
+        stats["unstable_at"] = dict(sorted(unstable_at.items()))
         stats["plan_success"] = {
             s.name: float(plan_hits[k] / max(stats["attempts"], 1))
             for k, s in enumerate(task.stages())

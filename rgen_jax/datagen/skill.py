@@ -28,7 +28,7 @@ from rgen_jax.planning import ik as ik_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.planning import rrt as rrt_lib
 from rgen_jax.sim import controller as ctl
-from rgen_jax.sim.env import JOINT
+from rgen_jax.sim.env import MIXED, mixed_action
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,37 +138,37 @@ class SkillGen:
             rng, rng_plan, rng_noise = jax.random.split(rng, 3)
             seg, s, T_init, targets, plan_ok, diag = self.plan_stage(rng_plan, state, k, grip)
 
-            def connect(carry, q_target):
-                state, grip = carry
-                nxt = env.step(state, jnp.concatenate([q_target, grip[None]]), JOINT)
-                # The dataset's action: the OSC delta that this step's motion amounts to.
-                osc = osc_towards(
-                    state, nxt.data.site_xpos[site], nxt.data.site_xmat[site].reshape(3, 3)
-                )
-                rec = collect.record_step(self.task, env, state, jnp.concatenate([osc, grip[None]]))
-                zero = jnp.zeros((), jnp.int32)
-                return (nxt, grip), (rec, nxt.info["success"], nxt.info["unstable"], zero)
-
-            (state, grip), out_c = jax.lax.scan(connect, (state, grip), targets)
             length = src.length[s, k]
+            n_connect = cfg.connect_steps
 
-            def skill(carry, xs):
-                state, _ = carry
+            # Connect and skill steps share one scan and one (mixed-mode) physics step, so the
+            # episode compiles a single env step.
+            def body(carry, xs):
+                state, grip = carry
                 t, key = xs
-                T = seg[jnp.minimum(t, length - 1)]
-                g = src.gripper[s, k, jnp.minimum(t, length - 1)]
+                connecting = t < n_connect
+                u = jnp.clip(t - n_connect, 0, length - 1)
+                T = seg[u]
+                g_skill = src.gripper[s, k, u]
                 arm = osc_towards(state, T[:3, 3], T[:3, :3])
                 arm = jnp.clip(arm + cfg.action_noise * jax.random.normal(key, (6,)), -1.0, 1.0)
-                action = jnp.concatenate([arm, g[None]])
+                skill_action = jnp.concatenate([arm, g_skill[None]])
+                q_target = targets[jnp.minimum(t, n_connect - 1)]
+                joint = jnp.concatenate([q_target, grip[None]])
+                nxt = env.step(state, mixed_action(connecting, skill_action, joint), MIXED)
+                # A connect step's dataset action: the OSC delta that its motion amounts to.
+                moved = osc_towards(
+                    state, nxt.data.site_xpos[site], nxt.data.site_xmat[site].reshape(3, 3)
+                )
+                action = jnp.where(connecting, jnp.concatenate([moved, grip[None]]), skill_action)
                 rec = collect.record_step(self.task, env, state, action)
-                nxt = env.step(state, action)
-                phase = jnp.where(t < length, 1, 2)
-                return (nxt, g), (rec, nxt.info["success"], nxt.info["unstable"], phase)
+                phase = jnp.where(connecting, 0, jnp.where(t - n_connect < length, 1, 2))
+                grip = jnp.where(connecting, grip, g_skill)
+                return (nxt, grip), (rec, nxt.info["success"], nxt.info["unstable"], phase)
 
-            n = self.skill_steps
+            n = n_connect + self.skill_steps
             xs = (jnp.arange(n), jax.random.split(rng_noise, n))
-            (state, grip), out_s = jax.lax.scan(skill, (state, grip), xs)
-            out = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), out_c, out_s)
+            (state, grip), out = jax.lax.scan(body, (state, grip), xs)
             return (state, grip, rng), (out, T_init, plan_ok, diag)
 
         k_all = jnp.arange(len(self.stages))
