@@ -39,15 +39,7 @@ def main(argv=None):
     task.env_config = dataclasses.replace(task.env_config, cameras=())
     env = task.make_env()
     demos, _ = hdf5.read_demos(args.source)
-    ccfg = task.env_config.controller
-    sources = src_lib.build_sources(
-        demos,
-        task.stages(),
-        ccfg.max_delta_pos,
-        ccfg.max_delta_rot,
-        np.random.default_rng(args.seed),
-        skill_only=True,
-    )
+    sources = src_lib.task_sources(task, demos, args.seed, skill_only=True)
     gen = skill.SkillGen(task, env, sources)
 
     def one(key):

@@ -298,11 +298,7 @@ def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
     demos, _ = hdf5.read_demos(run.source)
     cams = task.cameras if ncfg.cameras else ()
     task.env_config = dataclasses.replace(task.env_config, cameras=cams, terminate_on_success=False)
-    ccfg = task.env_config.controller
-    sources = src_lib.build_sources(
-        demos, task.stages(), ccfg.max_delta_pos, ccfg.max_delta_rot,
-        np.random.default_rng(cfg.seed), skill_only=True,
-    )  # fmt: skip
+    sources = src_lib.task_sources(task, demos, cfg.seed, skill_only=True)
     env = task.make_env()
     policy = hsp_lib.HSP(task, env, sources, graphdefs, ncfg, hsp_config)
     return policy, hsp_lib.Models(pose=states["pose"], skill=states["skill"], term=states["term"])

@@ -106,9 +106,10 @@ def test_evaluate_cli_checks_its_input(smoke_run, tmp_path, capsys):
     nothing. (A full evaluate.py run compiles the rollout again, minutes on a CPU: CI leaves it
     to the smoke pipeline, whose evaluation step is the same `pipeline.step_evaluate`.)"""
     out = tmp_path / "ev"
-    assert evaluate.main(["--run", str(smoke_run), "--variants", "hsp,nope", "--out", str(out)]) == 2
+    run = str(smoke_run)
+    assert evaluate.main(["--run", run, "--variants", "hsp,nope", "--out", str(out)]) == 2
     assert "unknown variants ['nope']" in capsys.readouterr().err
-    assert evaluate.main(["--run", str(smoke_run), "--episodes", "0", "--out", str(out)]) == 2
+    assert evaluate.main(["--run", run, "--episodes", "0", "--out", str(out)]) == 2
     assert "must be >= 1" in capsys.readouterr().err
     bare = tmp_path / "bare"
     bare.mkdir()

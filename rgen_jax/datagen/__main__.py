@@ -200,15 +200,7 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     task.env_config = dataclasses.replace(task.env_config, cameras=(), terminate_on_success=False)
-    ccfg = task.env_config.controller
-    sources = src_lib.build_sources(
-        demos,
-        task.stages(),
-        ccfg.max_delta_pos,
-        ccfg.max_delta_rot,
-        np.random.default_rng(args.seed),
-        skill_only=args.mode == "skill",
-    )
+    sources = src_lib.task_sources(task, demos, args.seed, skill_only=args.mode == "skill")
     if args.no_resume and parts.exists():
         for f in parts.glob("*"):
             f.unlink()

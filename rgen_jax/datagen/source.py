@@ -152,6 +152,20 @@ def build_sources(
     )
 
 
+def task_sources(task, demos: list[dict], seed: int, skill_only: bool) -> SourceSegments:
+    """`build_sources` with the task's stages and controller scaling; the split offsets come
+    from `seed`, so generation and the HSP's privileged teacher see the same segments."""
+    ccfg = task.env_config.controller
+    return build_sources(
+        demos,
+        task.stages(),
+        ccfg.max_delta_pos,
+        ccfg.max_delta_rot,
+        np.random.default_rng(seed),
+        skill_only=skill_only,
+    )
+
+
 def pose_inv(T: jax.Array) -> jax.Array:
     """Inverse of a (..., 4, 4) rigid transform."""
     rot_t = jnp.swapaxes(T[..., :3, :3], -1, -2)
