@@ -217,7 +217,13 @@ class HSP:
     def _predict(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
         """Initiation pose at a stage's start; with replanning, a fresh prediction every step."""
         rng, rng_t = jax.random.split(h.rng)
-        T_learned = nets.decode_pose(self._apply(nets.POSE, models.pose, s.obs, h.stage))
+        # The learned predictor runs only where it is used (Mode is not batched, so under vmap
+        # this stays a real branch and HSP-Priv pays for no pose network).
+        T_learned = jax.lax.cond(
+            md.priv_pose,
+            lambda: jnp.eye(4),
+            lambda: nets.decode_pose(self._apply(nets.POSE, models.pose, s.obs, h.stage)),
+        )
         src, T_priv = self.teacher_pose(rng_t, s.data, h.stage)
         start = h.need_pose & (h.phase == CONNECT)
         T_start = jnp.where(md.priv_pose, T_priv, T_learned)
@@ -256,8 +262,14 @@ class HSP:
         cfg = self.config
         t = jnp.where(h.phase == CONNECT, h.t + 1, h.t)
         arrived = (h.phase == CONNECT) & (t >= h.needed + cfg.settle_steps)
-        logit = self._apply(nets.TERM, models.term, s.obs, h.stage)[0]
-        learned = jax.nn.sigmoid(logit) > cfg.term_threshold
+        learned = jax.lax.cond(
+            md.learned_term,
+            lambda: (
+                jax.nn.sigmoid(self._apply(nets.TERM, models.term, s.obs, h.stage)[0])
+                > cfg.term_threshold
+            ),
+            lambda: jnp.zeros((), bool),
+        )
         term = jnp.where(md.learned_term, learned, self.handcrafted_termination(s.data, h.stage))
         ended = (h.phase == SKILL) & term
         stage = h.stage + ended.astype(jnp.int32)

@@ -86,6 +86,12 @@ def test_replanning_triggers_exactly_above_the_threshold(setup):
         assert bool(out.need_plan) == expect, offset
         assert int(out.replans) == int(expect)
         np.testing.assert_allclose(out.target[2, 3], 0.9 if expect else 0.9 + offset, atol=1e-6)
+        # The same under vmap, as the batched rollout runs it (Mode stays unbatched).
+        pair = jax.tree.map(lambda x: jnp.stack([x, x]), (hh, state))
+        vout = jax.jit(jax.vmap(policy._predict, in_axes=(None, None, 0, 0)))(
+            models, hsp_lib.mode(replan=True), *pair
+        )
+        assert vout.need_plan.tolist() == [expect, expect]
         # Without replanning (or with the teacher) nothing changes in transit.
         for md in (hsp_lib.mode(), hsp_lib.mode(priv_pose=True, replan=True)):
             assert not bool(predict(models, md, hh, state).need_plan)
@@ -110,7 +116,15 @@ def test_phases_advance_connect_skill_next_stage_done(setup):
     # Nothing is grasped at a reset: the hand-crafted grasp termination keeps the skill going.
     h2 = advance(models, md, h, state)
     assert int(h2.phase) == hsp_lib.SKILL and int(h2.stage) == 0
-    # Force each stage's termination to fire.
+    # The learned classifier, when selected, decides instead: one that always says "done".
+    sure = nets.HSPNet(nets.TERM, CFG, 3, nnx.Rngs(0))
+    sure.out.kernel[...] = jnp.zeros_like(sure.out.kernel[...])
+    sure.out.bias[...] = jnp.array([5.0])
+    _, term = _stack([sure] * K)
+    h_l = advance(models.replace(term=term), hsp_lib.mode(learned_term=True), h, state)
+    assert int(h_l.stage) == 1 and int(h_l.phase) == hsp_lib.CONNECT
+    assert int(advance(models.replace(term=term), md, h, state).stage) == 0
+    # Force each stage's hand-crafted termination to fire.
     policy._terms, saved = [lambda d: jnp.ones((), bool)] * K, policy._terms
     try:
         advance = jax.jit(policy._advance)
