@@ -239,11 +239,6 @@ class HSP:
             replans=h.replans + replan.astype(jnp.int32),
         )
 
-    def _attached(self, h: HSPState) -> jax.Array:
-        k = h.stage
-        prev = self.ref_bodies[jnp.clip(k - 1, 0, self.n_stages - 1)]
-        return jnp.where((h.grip > 0) & (k > 0), prev, -1)
-
     def _act(self, models: Models, h: HSPState, s: env_lib.State) -> tuple[jax.Array, HSPState]:
         cfg = self.net_config
         skill_out = self._apply(nets.SKILL, models.skill, s.obs, h.stage)
@@ -294,7 +289,9 @@ class HSP:
     def _plan_batch(self, h: HSPState, s: env_lib.State) -> HSPState:
         """Plan for the environments that need it (the planner runs only if any does)."""
         keys = jax.vmap(lambda r: jax.random.fold_in(r, 1))(h.rng)
-        attached = jax.vmap(self._attached)(h)
+        attached = jax.vmap(lambda k, g: planner_lib.held_object(self.ref_bodies, k, g))(
+            h.stage, h.grip
+        )
 
         def run(_):
             return jax.vmap(self.planner.plan)(keys, s.data.qpos, h.target, attached)

@@ -1,12 +1,13 @@
 """Skill-mode generation (SkillMimicGen's Hybrid Skill Policy data), one jitted episode per env.
 
-Per stage k (a static Python loop over the task's stages, each step of which is vmapped):
+Per stage k (one environment; batch with vmap):
   1. pick a source demo and carry its stage-k *skill* segment (`build_sources(skill_only=True)`)
      along with the reference object's current pose; its first pose is the initiation pose;
   2. IK (`planning.ik`) to the initiation pose from the current arm configuration;
   3. RRT-connect (`planning.rrt`) from here to there, checking the arm (and, while the gripper is
      closed, the previous stage's object, carried rigidly) against the scene;
-  4. follow the path for `connect_steps` control steps through the joint-position mode;
+  4. follow the path for `connect_steps` control steps through the joint-position mode (the
+     env's mixed mode, so connect and skill steps share one scan and one compiled step);
   5. replay the skill segment open loop (OSC targets + action noise, the gripper copied) for the
      longest segment's length, holding the final target once this segment is used up.
 The stages are one `lax.scan` (its body compiles once however many stages a task has). Every
@@ -102,8 +103,7 @@ class SkillGen:
             rng_sel, self.sources, k, T_obj, cfg.selection, cfg.nearest_k
         )
         T_init = seg[0]
-        # While the gripper is closed, the previous stage's object travels with the hand.
-        attached = jnp.where((grip > 0) & (k > 0), ref[jnp.maximum(k - 1, 0)], -1)
+        attached = planner_lib.held_object(ref, k, grip)
         plan = self.planner.plan(rng_plan, d.qpos, T_init, attached)
         diag = {
             "ik_ok": plan.ik_ok,

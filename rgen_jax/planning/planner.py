@@ -57,6 +57,16 @@ class ConnectPlan:
     q_goal: jax.Array
 
 
+def held_object(ref_bodies: jax.Array, k: jax.Array, grip: jax.Array) -> jax.Array:
+    """Body id of the object carried into stage `k`'s connect segment, or -1.
+
+    While the gripper is closed (`grip` > 0), the previous stage's reference object travels with
+    the hand, and the planner checks it along with the arm.
+    """
+    prev = ref_bodies[jnp.clip(k - 1, 0, ref_bodies.shape[0] - 1)]
+    return jnp.where((grip > 0) & (k > 0), prev, -1)
+
+
 class Planner:
     """Connect-segment planner for one scene (resolves names and covering spheres once)."""
 
