@@ -16,6 +16,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _lock import timed_section
 
 import tasks
 
@@ -54,7 +55,7 @@ def make_eval(task, env):
     return jax.jit(jax.vmap(episode))
 
 
-def run(task_name, variant, episodes, seed, env_overrides, scene=None):
+def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None):
     task = tasks.make(task_name, variant, scene=scene)
     config = dataclasses.replace(
         task.env_config, cameras=(), terminate_on_success=False, **env_overrides
@@ -66,9 +67,10 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None):
     t0 = time.perf_counter()
     compiled = fn.lower(keys).compile()
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    hit, phase = jax.device_get(compiled(keys))
-    wall = time.perf_counter() - t0
+    with timed_section(lock):
+        t0 = time.perf_counter()
+        hit, phase = jax.device_get(compiled(keys))
+        wall = time.perf_counter() - t0
     success = np.asarray(hit["success"])
     failed_phase = np.asarray(phase)[~success]
     m = task.model
@@ -96,6 +98,7 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None):
             "cone": config.cone or ("elliptic" if int(m.opt.cone) == 1 else "pyramidal"),
         },
         "wall_s": round(wall, 2),
+        "control_steps_per_s": round(episodes * task.horizon / wall, 1),
         "compile_s": round(compile_s, 1),
         "device": jax.devices()[0].device_kind,
         "date": time.strftime("%Y-%m-%d"),
@@ -114,6 +117,7 @@ def main(argv=None):
     p.add_argument("--cone", choices=["elliptic", "pyramidal"], help="override the friction cone")
     p.add_argument("--scene", help="MJCF to load instead of the task's (a contact-parameter sweep)")
     p.add_argument("--tag", default="", help="label stored with each row")
+    p.add_argument("--lock", help="flock this file around the timed rollout (parallel jobs)")
     p.add_argument("--out", help="append one JSON line per variant")
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -130,7 +134,7 @@ def main(argv=None):
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
     for variant in args.variant:
-        row = run(args.task, variant, args.episodes, args.seed, overrides, args.scene)
+        row = run(args.task, variant, args.episodes, args.seed, overrides, args.scene, args.lock)
         row["tag"] = args.tag
         print(json.dumps(row), flush=True)
         if args.out:

@@ -1,4 +1,8 @@
-"""Control steps/s of the box scene, with and without two 84x84 cameras, on one accelerator.
+"""Control steps/s of a scene, with and without two 84x84 cameras, on one accelerator.
+
+The box scene by default; `--task NAME` steps a task scene at its D2 reset instead, and
+`--numeric KEY=VALUE` adds or overrides an MJX collision numeric of the scene (`max_geom_pairs`,
+`max_contact_points`) to measure its effect.
 
 Prints one JSON line per measurement (and appends it to --out when given):
   {"bench": "sim", "batch": 4096, "substeps": 25, "timestep": 0.002, "render": false,
@@ -26,11 +30,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from _lock import timed_section  # noqa: E402
+
+import tasks  # noqa: E402
 from rgen_jax import geometry  # noqa: E402
 from rgen_jax.sim import EnvConfig, VmapEnv  # noqa: E402
 from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.env import Env  # noqa: E402
-from tasks.common import box_scene  # noqa: E402
+from tasks.common import BOX_SCENE  # noqa: E402
 
 _CAMERAS = ("agentview", "robot0_eye_in_hand")
 
@@ -69,7 +76,17 @@ def _emit(record: dict, out: str | None) -> None:
             f.write(line + "\n")
 
 
-def _make_env(substeps, timestep, iterations, render, cone=None) -> Env:
+def with_numerics(path, numerics: dict) -> mujoco.MjModel:
+    """The MJCF at `path` compiled with its `<numeric>`s added to or overridden by `numerics`."""
+    spec = mujoco.MjSpec.from_file(str(path))
+    for key, value in numerics.items():
+        found = [n for n in spec.numerics if n.name == key]
+        n = found[0] if found else spec.add_numeric()
+        n.name, n.data = key, [float(value)]
+    return spec.compile()
+
+
+def _make_env(substeps, timestep, iterations, render, cone=None, task=None, numerics=None) -> Env:
     cfg = EnvConfig(
         n_substeps=substeps,
         timestep=timestep,
@@ -77,12 +94,41 @@ def _make_env(substeps, timestep, iterations, render, cone=None) -> Env:
         cone=cone,
         cameras=_CAMERAS if render else (),
         horizon=10**9,
+        terminate_on_success=False,
     )
-    return Env(box_scene(), cfg, objects=("box",))
+    if task is None:
+        model = with_numerics(BOX_SCENE, numerics or {})
+        return Env(model, cfg, objects=("box",))
+    t = tasks.make(task, "D2", env_config=cfg)
+    t.model = with_numerics(t.scene, numerics or {})
+    return t.make_env()
 
 
-def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out, cone=None):
-    env = _make_env(substeps, timestep, iterations, render, cone)
+def _scene_record(env: Env, task, numerics) -> dict:
+    m = env.mj_model
+    return {
+        "scene": task or "box",
+        "numerics": {m.numeric(i).name: float(m.numeric_data[i]) for i in range(m.nnumeric)},
+        "npair": int(m.npair),
+        "override": dict(numerics or {}),
+    }
+
+
+def bench_sim(
+    batch,
+    substeps,
+    timestep,
+    iterations,
+    render,
+    unroll,
+    calls,
+    out,
+    cone=None,
+    task=None,
+    numerics=None,
+    lock=None,
+):
+    env = _make_env(substeps, timestep, iterations, render, cone, task, numerics)
     venv = VmapEnv(env, batch)
 
     def rollout(state, rng):
@@ -98,17 +144,21 @@ def bench_sim(batch, substeps, timestep, iterations, render, unroll, calls, out,
     t0 = time.perf_counter()
     fn = jax.jit(rollout, donate_argnums=0).lower(state, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
-    state = fn(state, jax.random.PRNGKey(1))  # warm-up
-    jax.block_until_ready(state)
-    t0 = time.perf_counter()
-    for i in range(calls):
-        state = fn(state, jax.random.PRNGKey(2 + i))
-    jax.block_until_ready(state)
-    wall = time.perf_counter() - t0
+    with timed_section(lock):
+        state = fn(state, jax.random.PRNGKey(1))  # warm-up
+        jax.block_until_ready(state)
+        t0 = time.perf_counter()
+        for i in range(calls):
+            state = fn(state, jax.random.PRNGKey(2 + i))
+        jax.block_until_ready(state)
+        wall = time.perf_counter() - t0
     unstable = int(np.asarray(state.info["unstable"]).sum())
     _emit(
         {
             "bench": "sim",
+            **_scene_record(env, task, numerics),
+            "ncon": int(state.data._impl.contact.geom.shape[1]),
+            "nefc": int(state.data._impl.efc_J.shape[1]),
             "batch": batch,
             "substeps": substeps,
             "timestep": env.mj_model.opt.timestep,
@@ -223,8 +273,26 @@ def main(argv=None):
     p.add_argument("--calls", type=int, default=3)
     p.add_argument("--render-only", action="store_true", help="time the renderer alone")
     p.add_argument("--validate", action="store_true", help="tracking/contact fidelity only")
+    p.add_argument("--task", choices=sorted(tasks.REGISTRY), help="a task scene (D2 resets)")
+    p.add_argument(
+        "--numeric",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="add/override an MJX numeric of the scene, e.g. max_geom_pairs=32 (repeatable)",
+    )
+    p.add_argument("--lock", help="flock this file around the timed calls (parallel jobs)")
     p.add_argument("--out", default=None, help="append JSON lines to this file")
     args = p.parse_args(argv)
+    numerics = {}
+    for item in args.numeric:
+        key, sep, value = item.partition("=")
+        try:
+            numerics[key] = float(value) if sep else None
+        except ValueError:
+            numerics[key] = None
+        if not key or numerics[key] is None:
+            p.error(f"--numeric takes KEY=NUMBER, got {item!r}")
     if args.substeps < 1 or args.timestep <= 0 or min(args.batch) < 1:
         p.error("substeps, timestep and batch must be positive")
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -248,6 +316,9 @@ def main(argv=None):
                     args.calls,
                     args.out,
                     args.cone,
+                    args.task,
+                    numerics,
+                    args.lock,
                 )
             except Exception as err:  # report OOM and carry on with the next size
                 _emit(
