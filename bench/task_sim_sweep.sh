@@ -34,6 +34,8 @@ sim threading_10x5 --task threading "${fast[@]}"
 sim coffee_default --task coffee
 sim coffee_10x5 --task coffee "${fast[@]}"
 sim coffee_pairs24 --task coffee --numeric max_geom_pairs=24
+sim threading_pyramidal --task threading --cone pyramidal
+sim coffee_pyramidal --task coffee --cone pyramidal
 sim coffee_10x5_pairs24 --task coffee "${fast[@]}" --numeric max_geom_pairs=24
 demo demo_threading_10x5 --task threading --variant D2 "${fast[@]}" --tag 10x5ms
 demo demo_coffee_10x5 --task coffee --variant D2 "${fast[@]}" --tag 10x5ms
