@@ -15,7 +15,7 @@ platform.configure_cpu_flags()
 import jax  # noqa: E402
 
 from rgen_jax import hsp as hsp_lib  # noqa: E402
-from rgen_jax import pipeline  # noqa: E402
+from rgen_jax import parallel, pipeline  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -25,6 +25,7 @@ def main(argv=None) -> int:
                    help=f"comma-separated, from {','.join(hsp_lib.VARIANTS)}")  # fmt: skip
     p.add_argument("--episodes", type=int, default=500, help="episodes per seed")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
+    p.add_argument("--devices", type=int, help="split the batch over this many devices (all)")
     p.add_argument("--out", help="output directory (default RUN/eval_<episodes>x<seeds>)")
     args = p.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -39,6 +40,7 @@ def main(argv=None) -> int:
             raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
         if args.episodes < 1 or args.seeds < 1:
             raise ValueError("--episodes and --seeds must be >= 1")
+        parallel.make_mesh(args.devices)  # validates --devices
         for kind in ("pose", "skill", "term"):
             if not (run.models / kind).exists():
                 raise FileNotFoundError(f"{run.models / kind} missing: run train.py first")
@@ -48,7 +50,14 @@ def main(argv=None) -> int:
         return 2
     out = args.out or f"{args.run}/eval_{args.episodes}x{args.seeds}"
     pipeline.step_evaluate(
-        run, task, variants, args.episodes, list(range(args.seeds)), out_dir=out, force=True
+        run,
+        task,
+        variants,
+        args.episodes,
+        list(range(args.seeds)),
+        out_dir=out,
+        force=True,
+        devices=args.devices,
     )
     return 0
 

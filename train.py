@@ -19,7 +19,7 @@ platform.configure_cpu_flags()
 
 import jax  # noqa: E402
 
-from rgen_jax import pipeline  # noqa: E402
+from rgen_jax import parallel, pipeline  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -29,6 +29,8 @@ def main(argv=None) -> int:
     p.add_argument("--run", help="run directory (default runs/<task> or runs/<task>_<preset>)")
     p.add_argument("--source", help="use these source demos (robomimic HDF5) instead of scripts")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--devices", type=int, help="split generation and evaluation batches over "
+                   "this many local devices (default: all)")  # fmt: skip
     p.add_argument(
         "--steps",
         default="source,generate,train,evaluate",
@@ -54,6 +56,7 @@ def main(argv=None) -> int:
         if not steps or any(s not in known for s in steps):
             raise ValueError(f"--steps must be a comma-separated subset of {','.join(known)}")
         default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")
+        parallel.make_mesh(args.devices)  # validates --devices
         run = pipeline.Run(args.run or default_run, cfg)
         run.write_config()
         task = tasks.make(cfg.task, cfg.variant)
@@ -65,11 +68,11 @@ def main(argv=None) -> int:
         if "source" in steps:
             pipeline.step_source(run, args.source)
         if "generate" in steps:
-            pipeline.step_generate(run)
+            pipeline.step_generate(run, devices=args.devices)
         if "train" in steps:
             pipeline.step_train(run, task)
         if "evaluate" in steps:
-            pipeline.step_evaluate(run, task)
+            pipeline.step_evaluate(run, task, devices=args.devices)
     except RuntimeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

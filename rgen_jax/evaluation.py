@@ -18,6 +18,7 @@ import jax
 import numpy as np
 
 from rgen_jax import hsp as hsp_lib
+from rgen_jax import parallel
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -31,9 +32,36 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def make_rollout(policy: hsp_lib.HSP, horizon: int, trace: int = 0):
-    """jit of `policy.rollout` for a fixed horizon and video trace count."""
-    return jax.jit(lambda models, md, keys: policy.rollout(models, md, keys, horizon, trace))
+def make_rollout(policy: hsp_lib.HSP, horizon: int, trace: int = 0, mesh=None):
+    """jit of `policy.rollout` for a fixed horizon and video trace count, its batch split over
+    `mesh` (`parallel.make_mesh`; None: one device). With several devices each records its
+    first `trace` environments and the first device's are returned (global envs 0..trace-1),
+    so the per-device batch must hold at least `trace` environments."""
+
+    def fn(models, md, keys):
+        return policy.rollout(models, md, keys, horizon, trace)
+
+    run = parallel.data_parallel(fn, mesh, (None, None, 0), (0, 1 if trace else None))
+    if mesh is None or mesh.size == 1 or not trace:
+        return run
+
+    def first_traces(models, md, keys):
+        if keys.shape[0] // mesh.size < trace:
+            raise ValueError(
+                f"{trace} video traces need at least {trace} episodes per device "
+                f"(batch {keys.shape[0]} over {mesh.size} devices)"
+            )
+        h, qpos = run(models, md, keys)
+        return h, qpos[:, :trace]
+
+    return first_traces
+
+
+def episode_keys(seed: int, start: int, n: int) -> jax.Array:
+    """PRNG keys of episodes start..start+n-1 of `seed`: each episode's key depends on its index
+    alone, so results do not depend on the batch size or the number of devices."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(np.arange(start, start + n))
 
 
 def evaluate(
@@ -63,7 +91,7 @@ def evaluate(
             outs = []
             for start in range(0, episodes, batch):
                 n = min(batch, episodes - start)
-                keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), start), batch)
+                keys = episode_keys(seed, start, batch)
                 t0 = time.perf_counter()
                 h, qpos = jax.device_get(rollout(models, md, keys))
                 wall += time.perf_counter() - t0

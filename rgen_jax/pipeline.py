@@ -21,7 +21,7 @@ import time
 import jax
 import numpy as np
 
-from rgen_jax import checkpoint, evaluation
+from rgen_jax import checkpoint, evaluation, parallel
 from rgen_jax import hsp as hsp_lib
 from rgen_jax import networks as nets
 from rgen_jax.datagen import source as src_lib
@@ -194,7 +194,7 @@ def step_source(run: Run, source: str | None, log=print) -> None:
         raise RuntimeError("source demo collection failed (see above)")
 
 
-def step_generate(run: Run, log=print) -> None:
+def step_generate(run: Run, devices: int | None = None, log=print) -> None:
     cfg = run.cfg
     if run.generated.exists():
         log(f"[generate] {run.generated} exists, skipped")
@@ -205,6 +205,8 @@ def step_generate(run: Run, log=print) -> None:
             "--variant", cfg.variant, "--mode", "skill", "--batch", str(cfg.gen_batch),
             "--seed", str(cfg.seed), "--max-attempts", str(cfg.max_attempts),
             "--out", str(run.generated)]  # fmt: skip
+    if devices is not None:
+        argv += ["--devices", str(devices)]
     code = gen.main(argv)
     if code != 0:
         raise RuntimeError(f"skill-mode generation failed (exit {code}, see above)")
@@ -305,7 +307,9 @@ def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
 
 
 def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_dir=None,
-                  force=False, log=print) -> dict | None:  # fmt: skip
+                  force=False, devices=None, log=print) -> dict | None:  # fmt: skip
+    """Evaluate the run's policy; with several devices the batch is rounded up to a multiple of
+    them (episode keys do not depend on the batch, so the results do not change)."""
     cfg = run.cfg
     out = pathlib.Path(out_dir) if out_dir else run.eval
     if (out / "results.json").exists() and not force:
@@ -315,15 +319,17 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
     policy, models = load_policy(run, task)
     horizon = cfg.horizon
     episodes = episodes or cfg.eval_episodes
-    batch = min(cfg.eval_batch, episodes)
+    mesh = parallel.make_mesh(devices)
+    batch = -(-min(cfg.eval_batch, episodes) // mesh.size) * mesh.size
     t0 = time.perf_counter()
-    rollout = evaluation.make_rollout(policy, horizon, trace=min(cfg.videos, batch))
+    trace = min(cfg.videos, batch // mesh.size)
+    rollout = evaluation.make_rollout(policy, horizon, trace=trace, mesh=mesh)
     results, traces = evaluation.evaluate(
         policy, models, variants, episodes, list(seeds or cfg.eval_seeds), batch, horizon,
         log=lambda s: log(f"[evaluate] {s}"), rollout=rollout,
     )  # fmt: skip
     meta = {"task": cfg.task, "variant": cfg.variant, "obs": cfg.obs, "horizon": horizon,
-            "device": jax.devices()[0].device_kind, "batch": batch,
+            "device": jax.devices()[0].device_kind, "devices": mesh.size, "batch": batch,
             "date": time.strftime("%Y-%m-%d"),
             "wall_s_with_compile": round(time.perf_counter() - t0, 1)}  # fmt: skip
     paths = evaluation.write_tables(results, out, meta)

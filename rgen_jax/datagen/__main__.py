@@ -31,6 +31,7 @@ import jax
 import numpy as np
 import tqdm
 
+from rgen_jax import parallel
 from rgen_jax.datagen import mimicgen, skill
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
@@ -51,13 +52,14 @@ def _stage_hits(task, records, success) -> np.ndarray:
     return np.stack(hits, axis=1)
 
 
-def make_batch_fn(task, sources, mode: str, config):
-    """jit(vmap) of one attempt: `keys (B, 2) -> (records, success, unstable, extra)`."""
+def make_batch_fn(task, sources, mode: str, config, mesh=None):
+    """jit(vmap) of one attempt: `keys (B, 2) -> (records, success, unstable, extra)`, the batch
+    split over `mesh` (`parallel.make_mesh`; None: one device)."""
     env = task.make_env()
     if mode == "mimicgen":
         ref_bodies = tuple(task.model.body(s.reference_object).id for s in task.stages())
         replay = mimicgen.MimicGenReplay(env, ref_bodies, sources, config)
-        episode = collect.make_episode_fn(task, env, policy=(replay.init, replay.step))
+        episode = collect.make_episode_fn(task, env, (replay.init, replay.step), mesh)
 
         def run(keys):
             records, success, unstable = episode(keys)
@@ -70,12 +72,12 @@ def make_batch_fn(task, sources, mode: str, config):
         records, success, unstable, phase, stage, plan = gen.episode(key)
         return records, success, unstable, {"phase": phase, "stage": stage, **plan}
 
-    return jax.jit(jax.vmap(one))
+    return parallel.data_parallel(jax.vmap(one), mesh)
 
 
-def generate(task, sources, config, args, parts: pathlib.Path, log=print) -> dict:
+def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=None) -> dict:
     """Run batches into `parts/` until `args.num` kept demos; returns the summed statistics."""
-    run_batch = make_batch_fn(task, sources, args.mode, config)
+    run_batch = make_batch_fn(task, sources, args.mode, config, mesh)
     parts.mkdir(parents=True, exist_ok=True)
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
@@ -171,6 +173,7 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=256, help="attempts per jitted batch")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-attempts", type=int, default=100_000)
+    p.add_argument("--devices", type=int, help="split each batch over this many devices (all)")
     p.add_argument("--out", required=True)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--no-resume", action="store_true", help="discard earlier parts and restart")
@@ -181,6 +184,8 @@ def main(argv=None) -> int:
     try:
         if args.num < 1 or args.batch < 1:
             raise ValueError("--num and --batch must be >= 1")
+        mesh = parallel.make_mesh(args.devices)
+        parallel.check_batch(args.batch, mesh)
         if out.exists() and not args.overwrite:
             raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
         import tasks  # noqa: PLC0415 (the CLI is the composition root)
@@ -208,7 +213,7 @@ def main(argv=None) -> int:
         config = mimicgen.MimicGenConfig(selection=args.selection)
     else:
         config = skill.SkillGenConfig(selection=args.selection)
-    stats = generate(task, sources, config, args, parts)
+    stats = generate(task, sources, config, args, parts, mesh=mesh)
     stats_path = out.with_suffix(".stats.json")
     if stats["kept"] < args.num:
         # The statistics of a short run still tell the success rates (marked incomplete).
@@ -251,6 +256,7 @@ def main(argv=None) -> int:
             **dataclasses.asdict(config),
             "seed": args.seed,
             "batch": args.batch,
+            "devices": mesh.size,
             **stats,
         },
     }

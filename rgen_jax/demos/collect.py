@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rgen_jax import geometry
+from rgen_jax import geometry, parallel
 from rgen_jax.demos import hdf5
 
 
@@ -49,12 +49,13 @@ def record_step(task, env, state, action) -> dict:
     }
 
 
-def make_episode_fn(task, env, policy=None):
+def make_episode_fn(task, env, policy=None, mesh=None):
     """jit(vmap) of one episode: per-step records of everything a dataset stores.
 
     Args:
       policy: `(init(rng, state) -> carry, step(carry, state) -> (action, carry))`; by default
         the task's scripted demonstrator.
+      mesh: split the batch over these devices (`parallel.make_mesh`); None: one device.
 
     Returns:
       `episode(keys (B, 2)) -> (records, success (B, T), unstable (B, T))`.
@@ -84,7 +85,7 @@ def make_episode_fn(task, env, policy=None):
         )
         return records, success, unstable
 
-    return jax.jit(jax.vmap(episode))
+    return parallel.data_parallel(jax.vmap(episode), mesh)
 
 
 def collect(task, num: int, batch: int, seed: int, max_attempts: int, log=print):
