@@ -6,7 +6,8 @@ contact pair (the table, the objects), as boxes, spheres or capsules. A configur
 every sphere keeps `margin` from every obstacle (analytic signed distances). A grasped object is
 carried rigidly: passing its body as `attached` moves its geoms from the obstacles to the robot,
 as their covering spheres, fixed in the hand frame. Everything is pure JAX: `distance` works
-inside `jit`/`vmap`.
+inside `jit`/`vmap`. The obstacles of a query (`scene`) are computed once; each checked
+configuration then costs one forward-kinematics pass of the arm (`free_in`).
 """
 
 import jax
@@ -76,6 +77,26 @@ class Spheres:
     radius: jax.Array
 
 
+@struct.dataclass
+class Scene:
+    """One planning query's obstacles, fixed while the arm moves (`CollisionChecker.scene`).
+
+    Attributes:
+      qpos: full qpos (objects, fingers); the arm joints are replaced per checked configuration.
+      pos, rot: (M, 3), (M, 3, 3) world poses of the obstacle geoms.
+      carried: (M, n, 3) covering-sphere centres of each obstacle geom in the hand frame.
+      carried_radius: (M, n) their radii where the geom belongs to the attached body, else < 0.
+      is_attached: (M,) the geom belongs to the attached body (not an obstacle).
+    """
+
+    qpos: jax.Array
+    pos: jax.Array
+    rot: jax.Array
+    carried: jax.Array
+    carried_radius: jax.Array
+    is_attached: jax.Array
+
+
 class CollisionChecker:
     """Signed distances between the robot's spheres and the scene's obstacles.
 
@@ -133,39 +154,46 @@ class CollisionChecker:
         d = self._data0.replace(qpos=qpos.at[self.robot.arm_qpos].set(q))
         return mjx.kinematics(self.mjx_model, d)
 
-    def distance(self, q: jax.Array, qpos: jax.Array, attached: jax.Array | int = -1) -> jax.Array:
-        """() smallest signed distance (m) between the robot and any obstacle.
+    def scene(self, qpos: jax.Array, attached: jax.Array | int = -1) -> Scene:
+        """The obstacles of `qpos` and the carried object, computed once per planning query.
 
         Args:
-          q: (7,) arm joints.
-          qpos: full qpos placing the objects.
+          qpos: full qpos placing the objects (and the fingers).
           attached: body id of a grasped object carried with the hand (-1: none). Its geoms
             are not obstacles; their covering spheres, fixed in the hand frame as they are in
             `qpos`, join the robot.
         """
-        d = self.kinematics(q, qpos)
-        d0 = self.kinematics(qpos[self.robot.arm_qpos], qpos)  # grasp as it is in qpos
-        s = self.spheres
-        centers = d.xpos[s.body] + jnp.einsum(
-            "nij,nj->ni", d.xmat[s.body].reshape(-1, 3, 3), s.center
-        )
-        radius = s.radius
-        is_att = self.obstacle_body == attached
-        # The attached object's covering spheres, carried: hand pose now x (hand pose in qpos)^-1.
-        h_rot0 = d0.xmat[self.hand_body].reshape(3, 3)
-        h_rot = d.xmat[self.hand_body].reshape(3, 3)
+        d0 = self.kinematics(qpos[self.robot.arm_qpos], qpos)
         b = self.obstacle_body
         world0 = d0.xpos[b][:, None] + jnp.einsum(
             "mij,mnj->mni", d0.xmat[b].reshape(-1, 3, 3), self._att_center
         )
-        carried = d.xpos[self.hand_body] + (world0 - d0.xpos[self.hand_body]) @ h_rot0 @ h_rot.T
-        att_r = jnp.where(is_att[:, None], self._att_radius, -1e3)
+        h_rot0 = d0.xmat[self.hand_body].reshape(3, 3)
+        is_att = b == attached
+        return Scene(
+            qpos=qpos,
+            pos=d0.geom_xpos[self.obstacles],
+            rot=d0.geom_xmat[self.obstacles].reshape(-1, 3, 3),
+            carried=(world0 - d0.xpos[self.hand_body]) @ h_rot0,
+            carried_radius=jnp.where(is_att[:, None], self._att_radius, -1e3),
+            is_attached=is_att,
+        )
+
+    def distance_in(self, scene: Scene, q: jax.Array) -> jax.Array:
+        """() smallest signed distance (m) between the robot at arm joints `q` (7,) and any
+        obstacle of `scene` (`CollisionChecker.scene`)."""
+        d = self.kinematics(q, scene.qpos)
+        s = self.spheres
+        centers = d.xpos[s.body] + jnp.einsum(
+            "nij,nj->ni", d.xmat[s.body].reshape(-1, 3, 3), s.center
+        )
+        # The attached object's covering spheres ride with the hand.
+        h_rot = d.xmat[self.hand_body].reshape(3, 3)
+        carried = d.xpos[self.hand_body] + scene.carried @ h_rot.T
         centers = jnp.concatenate([centers, carried.reshape(-1, 3)])
-        radius = jnp.concatenate([radius, att_r.reshape(-1)])
-        g_pos = d.geom_xpos[self.obstacles]
-        g_rot = d.geom_xmat[self.obstacles].reshape(-1, 3, 3)
+        radius = jnp.concatenate([s.radius, scene.carried_radius.reshape(-1)])
         # (N spheres, M obstacles) signed distances.
-        local = jnp.einsum("mji,nmj->nmi", g_rot, centers[:, None] - g_pos[None])
+        local = jnp.einsum("mji,nmj->nmi", scene.rot, centers[:, None] - scene.pos[None])
         size = self._size[None]
         q_box = jnp.abs(local) - size
         box = jnp.linalg.norm(jnp.maximum(q_box, 0.0), axis=-1) + jnp.minimum(
@@ -176,9 +204,23 @@ class CollisionChecker:
         cap = jnp.linalg.norm(local - seg.at[..., :2].set(0.0), axis=-1) - size[..., 0]
         t = self._type[None]
         dist = jnp.where(t == _BOX, box, jnp.where(t == _SPHERE, sph, cap)) - radius[:, None]
-        valid = (radius[:, None] > 0) & ~is_att[None]
+        valid = (radius[:, None] > 0) & ~scene.is_attached[None]
         return jnp.min(jnp.where(valid, dist, jnp.inf))
+
+    def free_in(self, scene: Scene, q: jax.Array) -> jax.Array:
+        """() bool: arm joints `q` keep `margin` from every obstacle of `scene`."""
+        return self.distance_in(scene, q) > self.margin
+
+    def distance(self, q: jax.Array, qpos: jax.Array, attached: jax.Array | int = -1) -> jax.Array:
+        """() smallest signed distance (m) between the robot and any obstacle (see `scene`).
+
+        Args:
+          q: (7,) arm joints.
+          qpos: full qpos placing the objects.
+          attached: body id of a grasped object carried with the hand (-1: none).
+        """
+        return self.distance_in(self.scene(qpos, attached), q)
 
     def free(self, q: jax.Array, qpos: jax.Array, attached: jax.Array | int = -1) -> jax.Array:
         """() bool: the configuration keeps `margin` from every obstacle."""
-        return self.distance(q, qpos, attached) > self.margin
+        return self.free_in(self.scene(qpos, attached), q)

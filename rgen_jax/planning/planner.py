@@ -75,6 +75,8 @@ class Planner:
         self.robot = ctl.RobotIndex.from_model(model)
         self.ik = ik_lib.IK(model, config.ik)
         self.checker = collision.CollisionChecker(model, margin=config.margin)
+        # Jitted so the many collision checks of a plan (RRT, shortcuts, ends) trace it once.
+        self._free_in = jax.jit(self.checker.free_in)
 
     def plan(
         self, rng: jax.Array, qpos: jax.Array, T_target: jax.Array, attached: jax.Array | int = -1
@@ -91,8 +93,10 @@ class Planner:
         q_now = qpos[self.robot.arm_qpos]
         sol = self.ik.solve(rng_ik, T_target[:3, 3], T_target[:3, :3], q_now, qpos)
 
+        scene = self.checker.scene(qpos, attached)
+
         def free(q):
-            return self.checker.free(q, qpos, attached)
+            return self._free_in(scene, q)
 
         plan = rrt_lib.plan(rng_rrt, q_now, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt)
         line = jnp.linspace(0.0, 1.0, cfg.rrt.waypoints)[:, None] * (sol.q - q_now) + q_now
