@@ -14,8 +14,8 @@ from rgen_jax import checkpoint, pipeline
 from rgen_jax import networks as nets
 from rgen_jax.demos import hdf5
 
-# One generated demo keeps the CPU run short (threading skill mode succeeds in a few % of the
-# attempts at D0 today; with this seed the first success comes in the third batch of four).
+# One generated demo keeps the CPU run short (threading skill mode succeeds in a few % to 25 % of
+# the attempts at D0 today; with this seed the first batch of four holds a success).
 SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1"]
 
 
