@@ -12,7 +12,8 @@ out=${1:?usage: task_sim_sweep.sh OUT_DIR [BATCH] [EPISODES]}
 batch=${2:-4096}
 episodes=${3:-512}
 mkdir -p "$out"
-export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.1}
+# Eight processes: allocate on demand (a preallocated tenth of the card each ran out of memory).
+export XLA_PYTHON_CLIENT_PREALLOCATE=false
 lock="$out/gpu.lock"
 log="$out/task_sim.jsonl"
 fast=(--substeps 10 --timestep 0.005)
