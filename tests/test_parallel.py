@@ -130,9 +130,9 @@ def test_episode_keys_do_not_depend_on_the_batch():
 
 
 def test_datagen_rejects_more_devices_than_present(tmp_path, capsys):
+    source, out = str(tmp_path / "missing.hdf5"), str(tmp_path / "g.hdf5")
     code = datagen_cli.main(
-        ["--task", "threading", "--source", str(tmp_path / "missing.hdf5"), "--devices", "4",
-         "--out", str(tmp_path / "g.hdf5")]  # fmt: skip
+        ["--task", "threading", "--source", source, "--devices", "4", "--out", out]
     )
     assert code == 2
     assert "--devices 4" in capsys.readouterr().err

@@ -111,6 +111,8 @@ def test_evaluate_cli_checks_its_input(smoke_run, tmp_path, capsys):
     assert "unknown variants ['nope']" in capsys.readouterr().err
     assert evaluate.main(["--run", run, "--episodes", "0", "--out", str(out)]) == 2
     assert "must be >= 1" in capsys.readouterr().err
+    assert evaluate.main(["--run", run, "--devices", "0", "--out", str(out)]) == 2
+    assert "--devices 0" in capsys.readouterr().err
     bare = tmp_path / "bare"
     bare.mkdir()
     (bare / "config.json").write_text((smoke_run / "config.json").read_text())
@@ -131,6 +133,8 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
     assert "obs must be" in capsys.readouterr().err
     assert train.main(["--task", "threading", "--set", "variants=hsp,foo", "--run", str(run)]) == 2
     assert "unknown variants" in capsys.readouterr().err
+    assert train.main(["--task", "threading", "--devices", "9", "--run", str(run)]) == 2
+    assert "--devices 9" in capsys.readouterr().err
     assert not run.exists()  # nothing written for bad input
     # A run directory made with other settings is refused, not overwritten.
     assert train.main(["--task", "threading", "--preset", "smoke", "--run", str(run),
