@@ -286,12 +286,12 @@ def main(argv=None):
     args = p.parse_args(argv)
     numerics = {}
     for item in args.numeric:
-        key, sep, value = item.partition("=")
+        key, _, value = item.partition("=")
         try:
-            numerics[key] = float(value) if sep else None
+            numerics[key] = float(value)
         except ValueError:
-            numerics[key] = None
-        if not key or numerics[key] is None:
+            p.error(f"--numeric takes KEY=NUMBER, got {item!r}")
+        if not key:
             p.error(f"--numeric takes KEY=NUMBER, got {item!r}")
     if args.substeps < 1 or args.timestep <= 0 or min(args.batch) < 1:
         p.error("substeps, timestep and batch must be positive")
