@@ -86,6 +86,20 @@ def with_numerics(path, numerics: dict) -> mujoco.MjModel:
     return spec.compile()
 
 
+def parse_numerics(parser: argparse.ArgumentParser, items: list[str]) -> dict[str, float]:
+    """`--numeric KEY=NUMBER` items as a dict; a malformed item is a parser error."""
+    numerics = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        try:
+            numerics[key] = float(value)
+        except ValueError:
+            parser.error(f"--numeric takes KEY=NUMBER, got {item!r}")
+        if not key:
+            parser.error(f"--numeric takes KEY=NUMBER, got {item!r}")
+    return numerics
+
+
 def _make_env(substeps, timestep, iterations, render, cone=None, task=None, numerics=None) -> Env:
     cfg = EnvConfig(
         n_substeps=substeps,
@@ -284,15 +298,7 @@ def main(argv=None):
     p.add_argument("--lock", help="flock this file around the timed calls (parallel jobs)")
     p.add_argument("--out", default=None, help="append JSON lines to this file")
     args = p.parse_args(argv)
-    numerics = {}
-    for item in args.numeric:
-        key, _, value = item.partition("=")
-        try:
-            numerics[key] = float(value)
-        except ValueError:
-            p.error(f"--numeric takes KEY=NUMBER, got {item!r}")
-        if not key:
-            p.error(f"--numeric takes KEY=NUMBER, got {item!r}")
+    numerics = parse_numerics(p, args.numeric)
     if args.substeps < 1 or args.timestep <= 0 or min(args.batch) < 1:
         p.error("substeps, timestep and batch must be positive")
     jax.config.update("jax_default_matmul_precision", "highest")

@@ -60,12 +60,7 @@ def make_batch_fn(task, sources, mode: str, config, mesh=None):
         ref_bodies = tuple(task.model.body(s.reference_object).id for s in task.stages())
         replay = mimicgen.MimicGenReplay(env, ref_bodies, sources, config)
         episode = collect.make_episode_fn(task, env, (replay.init, replay.step), mesh)
-
-        def run(keys):
-            records, success, unstable = episode(keys)
-            return records, success, unstable, {}
-
-        return run
+        return jax.jit(lambda keys: (*episode(keys), {}))
     gen = skill.SkillGen(task, env, sources, config)
 
     def one(key):
@@ -75,9 +70,14 @@ def make_batch_fn(task, sources, mode: str, config, mesh=None):
     return parallel.data_parallel(jax.vmap(one), mesh)
 
 
-def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=None) -> dict:
-    """Run batches into `parts/` until `args.num` kept demos; returns the summed statistics."""
-    run_batch = make_batch_fn(task, sources, args.mode, config, mesh)
+def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=None,
+             run_batch=None) -> dict:  # fmt: skip
+    """Run batches into `parts/` until `args.num` kept demos; returns the summed statistics.
+
+    `run_batch`: the batch function (default `make_batch_fn(...)`; pass a compiled one to keep
+    compilation out of the first batch's wall time)."""
+    if run_batch is None:
+        run_batch = make_batch_fn(task, sources, args.mode, config, mesh)
     parts.mkdir(parents=True, exist_ok=True)
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
@@ -162,6 +162,29 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
     return stats
 
 
+def prepare(task_name: str, variant: str, source: str, mode: str, selection: str, seed: int):
+    """(task, source demos, per-stage sources, generation config) for one generation run;
+    ValueError / hdf5.DatasetError when the source file does not fit the task."""
+    import tasks  # noqa: PLC0415 (the CLI is the composition root)
+
+    task = tasks.make(task_name, variant)
+    demos, src_args = hdf5.read_demos(source)
+    if src_args["task"] != task.name:
+        raise ValueError(f"{source} holds {src_args['task']!r} demos, not {task.name!r} ones")
+    names = {s.name for s in task.stages()[:-1]}
+    for i, d in enumerate(demos):
+        missing = names - set(d["datagen_info"]["subtask_term_signals"])
+        if missing:
+            raise ValueError(f"{source}: demo {i} lacks subtask signals {sorted(missing)}")
+    task.env_config = dataclasses.replace(task.env_config, cameras=(), terminate_on_success=False)
+    sources = src_lib.task_sources(task, demos, seed, skill_only=mode == "skill")
+    if mode == "mimicgen":
+        config = mimicgen.MimicGenConfig(selection=selection)
+    else:
+        config = skill.SkillGenConfig(selection=selection)
+    return task, demos, sources, config
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", required=True)
@@ -188,31 +211,15 @@ def main(argv=None) -> int:
         parallel.check_batch(args.batch, mesh)
         if out.exists() and not args.overwrite:
             raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-        import tasks  # noqa: PLC0415 (the CLI is the composition root)
-
-        task = tasks.make(args.task, args.variant)
-        demos, src_args = hdf5.read_demos(args.source)
-        if src_args["task"] != task.name:
-            raise ValueError(
-                f"{args.source} holds {src_args['task']!r} demos, not {task.name!r} ones"
-            )
-        names = {s.name for s in task.stages()[:-1]}
-        for i, d in enumerate(demos):
-            missing = names - set(d["datagen_info"]["subtask_term_signals"])
-            if missing:
-                raise ValueError(f"{args.source}: demo {i} lacks subtask signals {sorted(missing)}")
+        task, demos, sources, config = prepare(
+            args.task, args.variant, args.source, args.mode, args.selection, args.seed
+        )
     except (ValueError, FileExistsError, hdf5.DatasetError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    task.env_config = dataclasses.replace(task.env_config, cameras=(), terminate_on_success=False)
-    sources = src_lib.task_sources(task, demos, args.seed, skill_only=args.mode == "skill")
     if args.no_resume and parts.exists():
         for f in parts.glob("*"):
             f.unlink()
-    if args.mode == "mimicgen":
-        config = mimicgen.MimicGenConfig(selection=args.selection)
-    else:
-        config = skill.SkillGenConfig(selection=args.selection)
     stats = generate(task, sources, config, args, parts, mesh=mesh)
     stats_path = out.with_suffix(".stats.json")
     if stats["kept"] < args.num:

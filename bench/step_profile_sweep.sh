@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Where the task scenes' physics step spends its time under the default and cheaper solver
+# settings (bench/step_profile.py), and whether the scripted demos keep their D2 success under
+# the pyramidal cone (bench/demo_success.py). Parallel jobs, timed under OUT_DIR/gpu.lock.
+#
+#   bash bench/step_profile_sweep.sh OUT_DIR [BATCH] [EPISODES]
+#
+# Appends JSON lines to OUT_DIR/results.jsonl; logs in OUT_DIR/profile_*.log, demo_*.log.
+set -uo pipefail
+out=${1:?usage: step_profile_sweep.sh OUT_DIR [BATCH] [EPISODES]}
+batch=${2:-4096}
+episodes=${3:-256}
+mkdir -p "$out"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+pids=()
+run() {  # log name, command...
+  local name=$1; shift
+  timeout "${STEP_TIMEOUT:-560}" "$@" --lock "$out/gpu.lock" --out "$out/results.jsonl" \
+    >"$out/$name.log" 2>&1 &
+  pids+=($!)
+}
+run profile_default python3 bench/step_profile.py --batch "$batch"
+run profile_pyramidal python3 bench/step_profile.py --batch "$batch" --cone pyramidal
+run profile_cg python3 bench/step_profile.py --batch "$batch" --solver cg
+for task in threading coffee; do
+  run "demo_${task}_pyramidal" python3 bench/demo_success.py --task "$task" --variant D2 \
+    --episodes "$episodes" --cone pyramidal --tag pyramidal
+done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+exit $status
