@@ -94,6 +94,24 @@ def main(paths):
                 f"| {sim['n_substeps']} x {sim['timestep'] * 1e3:g} ms, "
                 f"{sim['solver_iterations']}, {sim['cone']} | {r.get('tag') or '-'} |"
             )
+        print()
+    gen = [r for r in rows if r.get("bench") == "gen"]
+    if gen:
+        print(
+            "| card | date | task | mode | variant | batch x batches | success | per stage "
+            "| plan success | unstable | compile s | s per batch | demos/s | projected s to 1000 |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in gen:
+            stages = ", ".join(f"{k} {v:.1%}" for k, v in r["stage_success"].items())
+            plans = ", ".join(f"{v:.1%}" for v in (r.get("plan_success") or {}).values()) or "-"
+            walls = ", ".join(f"{w:.1f}" for w in r["batch_wall_s"])
+            print(
+                f"| {r['device']} | {r['date']} | {r['task']} | {r['mode']} | {r['variant']} "
+                f"| {r['batch']} x {r['batches']} | {r['success_rate']:.1%} | {stages} | {plans} "
+                f"| {r['unstable']} / {r['attempts']} | {r['compile_s']:.0f} | {walls} "
+                f"| {r['demos_per_s']:.2f} | {_fmt(r['projected_s_to_1000'], 0)} |"
+            )
 
 
 if __name__ == "__main__":
