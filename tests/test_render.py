@@ -104,6 +104,32 @@ def test_panda_scene_pixels_match_mj_ray(box_model, cam):
     _check_parity(box_model, cam, (0, 1, 2), qpos=qpos, n_pixels=300)
 
 
+def test_cached_static_hits_equal_full_cast(box_model):
+    """A world-fixed camera casts only the moving geoms per render; the images stay the same."""
+    cams = ("agentview", "robot0_eye_in_hand")
+    cached = render.Renderer(box_model, cams)
+    full = render.Renderer(box_model, cams, render.RenderConfig(cache_static=False))
+    assert set(cached._static_hits) == {box_model.camera("agentview").id}
+    moving = sum(len(sel) for _, sel, _ in cached._moving_groups)
+    assert moving < len(cached.geom_ids)  # floor, table, mount and robot base are cached
+    rng = np.random.default_rng(7)
+    qpos = np.tile(box_model.qpos0, (3, 1))
+    qpos[:, :7] = [0.2, 0.5, -0.1, -2.0, 0.1, 2.6, 0.5] + rng.normal(0, 0.3, (3, 7))
+    mx = mjx.put_model(box_model, impl="jax")
+
+    def posed(q):
+        d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=q))
+        return mjx.camlight(mx, mjx.com_pos(mx, d))
+
+    d = jax.vmap(posed)(qpos)
+    a = jax.jit(jax.vmap(cached.render))(d)
+    b = jax.jit(jax.vmap(full.render))(d)
+    for cam in cams:
+        assert (np.asarray(a[cam].geom_id) == np.asarray(b[cam].geom_id)).mean() > 0.999
+        np.testing.assert_allclose(a[cam].depth, b[cam].depth, atol=1e-5)
+        assert np.abs(np.asarray(a[cam].rgb, int) - np.asarray(b[cam].rgb, int)).max() <= 1
+
+
 def test_renderer_rejects_bad_input(box_model):
     with pytest.raises(ValueError, match="no camera 'nope'"):
         render.Renderer(box_model, ("nope",))

@@ -74,6 +74,8 @@ class RenderConfig:
       ambient: ambient light on every surface.
       headlight: diffuse strength of a light at the camera, pointing along the view.
       toplight: diffuse strength of a light straight from above.
+      cache_static: for cameras fixed to the world, intersect the geoms fixed to the world once
+        (at construction, from the model's pose) and per render only the moving ones.
     """
 
     height: int = 84
@@ -82,6 +84,7 @@ class RenderConfig:
     ambient: float = 0.35
     headlight: float = 0.45
     toplight: float = 0.35
+    cache_static: bool = True
 
 
 def camera_rays(fovy_deg: float, height: int, width: int) -> np.ndarray:
@@ -282,11 +285,36 @@ def _rotate_rays(dirs: jax.Array, mat: jax.Array) -> jax.Array:
     )
 
 
+def _cast(groups, geom_xpos, geom_xmat, origin, dirs, best_t, best_g):
+    """Nearest hit (t, geom id) of rays from `origin` along `dirs` (R, 3) over `groups`, starting
+    from the hits `best_t`, `best_g` (R,) found so far (_INF / -1: none)."""
+    for gtype, sel, size in groups:
+        pos = geom_xpos[sel]  # (G, 3)
+        mat = geom_xmat[sel].reshape(-1, 3, 3)  # (G, 3, 3), local -> world
+        o_loc = jnp.einsum("gkj,gk->gj", mat, origin[None] - pos)  # (G, 3)
+        d_loc = _rotate_rays(dirs, mat)  # (R, G, 3)
+        t = _HIT[gtype](o_loc[None], d_loc, size[None])  # (R, G)
+        tk, k = _min_argmin(t)
+        closer = tk < best_t
+        best_t = jnp.where(closer, tk, best_t)
+        best_g = jnp.where(closer, jnp.asarray(sel)[k], best_g)
+    return best_t, best_g
+
+
+def static_geoms(model: mujoco.MjModel, ids: np.ndarray) -> np.ndarray:
+    """Mask over `ids`: geoms whose body is welded to the world (no joint above it, not mocap)."""
+    body = model.geom_bodyid[ids]
+    return (model.body_weldid[body] == 0) & (model.body_mocapid[body] < 0)
+
+
 class Renderer:
     """Ray-cast renderer for a fixed set of cameras of one compiled model.
 
     Everything static (which geoms are drawn, their types, sizes, colours, the rays of each camera)
-    is resolved once here; `render(data)` reads only geom and camera poses from `data`.
+    is resolved once here; `render(data)` reads only geom and camera poses from `data`. For a
+    camera fixed to the world, the hits on the geoms fixed to the world (floor, table, robot
+    mount) never change, so they are cast once here and each render casts only the moving geoms
+    (`RenderConfig.cache_static`).
     """
 
     def __init__(
@@ -313,38 +341,63 @@ class Renderer:
         ]
         ids = drawn_geoms(model, cfg.geomgroup)
         self.geom_ids = ids
+        static = static_geoms(model, ids)
         # Geoms grouped by type: the per-type intersection runs over (rays, geoms of that type).
-        self._groups = []
-        for gtype in _SUPPORTED:
-            sel = ids[model.geom_type[ids] == gtype]
-            if len(sel):
-                self._groups.append((gtype, sel, jnp.asarray(model.geom_size[sel], jnp.float32)))
+        self._groups = self._by_type(model, ids)
+        self._moving_groups = self._by_type(model, ids[~static])
         rgba = geom_rgba(model)
         self._rgb = jnp.asarray(rgba[:, :3], jnp.float32)
         self._type = jnp.asarray(model.geom_type, jnp.int32)
         self._size = jnp.asarray(model.geom_size, jnp.float32)
+        # Hits on the static geoms, per world-fixed camera, from the model's own pose.
+        self._static_hits = {}
+        fixed_cams = [
+            c for c in self.camera_ids
+            if model.cam_mode[c] == mujoco.mjtCamLight.mjCAMLIGHT_FIXED
+            and model.body_weldid[model.cam_bodyid[c]] == 0
+        ]  # fmt: skip
+        if cfg.cache_static and static.any() and fixed_cams:
+            data = mujoco.MjData(model)
+            mujoco.mj_forward(model, data)  # kinematics and camera poses
+            static_groups = self._by_type(model, ids[static])
+            cast = jax.jit(lambda p, m, o, d: _cast(static_groups, p, m, o, d, *self._no_hit(d)))
+            for c, rays in zip(self.camera_ids, self._rays, strict=True):
+                if c in fixed_cams:
+                    dirs = rays @ jnp.asarray(data.cam_xmat[c].reshape(3, 3).T, jnp.float32)
+                    t, g = cast(
+                        jnp.asarray(data.geom_xpos, jnp.float32),
+                        jnp.asarray(data.geom_xmat, jnp.float32),
+                        jnp.asarray(data.cam_xpos[c], jnp.float32),
+                        dirs,
+                    )
+                    self._static_hits[c] = (np.asarray(t), np.asarray(g))
+
+    @staticmethod
+    def _by_type(model, ids):
+        return [
+            (gtype, sel, jnp.asarray(model.geom_size[sel], jnp.float32))
+            for gtype in _SUPPORTED
+            if len(sel := ids[model.geom_type[ids] == gtype])
+        ]
+
+    @staticmethod
+    def _no_hit(dirs):
+        return jnp.full(dirs.shape[:1], _INF), jnp.full(dirs.shape[:1], -1, jnp.int32)
 
     def cast(self, d: mjx.Data, origin: jax.Array, dirs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Nearest hit of rays from one world `origin` (3,) along unit `dirs` (R, 3).
+        """Nearest hit of rays from one world `origin` (3,) along unit `dirs` (R, 3), all geoms.
 
         Returns:
           dist: (R,) distance to the hit (m), -1 where nothing is hit.
           geom_id: (R,) geom id of the hit, -1 where nothing is hit.
         """
-        best_t = jnp.full(dirs.shape[:1], _INF)
-        best_g = jnp.full(dirs.shape[:1], -1, jnp.int32)
-        for gtype, sel, size in self._groups:
-            pos = d.geom_xpos[sel]  # (G, 3)
-            mat = d.geom_xmat[sel].reshape(-1, 3, 3)  # (G, 3, 3), local -> world
-            o_loc = jnp.einsum("gkj,gk->gj", mat, origin[None] - pos)  # (G, 3)
-            d_loc = _rotate_rays(dirs, mat)  # (R, G, 3)
-            t = _HIT[gtype](o_loc[None], d_loc, size[None])  # (R, G)
-            tk, k = _min_argmin(t)
-            closer = tk < best_t
-            best_t = jnp.where(closer, tk, best_t)
-            best_g = jnp.where(closer, jnp.asarray(sel)[k], best_g)
-        hit = best_t < _INF
-        return jnp.where(hit, best_t, -1.0), jnp.where(hit, best_g, -1)
+        t, g = _cast(self._groups, d.geom_xpos, d.geom_xmat, origin, dirs, *self._no_hit(dirs))
+        return self._finish(t, g)
+
+    @staticmethod
+    def _finish(t, g):
+        hit = t < _INF
+        return jnp.where(hit, t, -1.0), jnp.where(hit, g, -1)
 
     def _shade(self, d, origin, dirs, dist, gid, cam_fwd):
         hit = gid >= 0
@@ -371,7 +424,12 @@ class Renderer:
             origin = d.cam_xpos[cid]
             rot = d.cam_xmat[cid].reshape(3, 3)
             dirs = rays @ rot.T
-            dist, gid = self.cast(d, origin, dirs)
+            if cid in self._static_hits:
+                t0, g0 = (jnp.asarray(x) for x in self._static_hits[cid])
+                t, g = _cast(self._moving_groups, d.geom_xpos, d.geom_xmat, origin, dirs, t0, g0)
+                dist, gid = self._finish(t, g)
+            else:
+                dist, gid = self.cast(d, origin, dirs)
             cam_fwd = -rot[:, 2]
             depth = jnp.where(gid >= 0, dist * (-rays[:, 2]), 0.0)
             rgb = self._shade(d, origin, dirs, dist, gid, cam_fwd)
