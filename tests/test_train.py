@@ -63,10 +63,13 @@ def test_generated_skill_data_starts_each_skill_at_its_initiation_pose(smoke_run
     demo = demos[0]
     info = demo["skill_info"]
     eef = np.asarray(demo["datagen_info"]["eef_pose"])
-    connect = args["generation"]["connect_steps"]
+    connect, settle = args["generation"]["connect_steps"], args["generation"]["settle_steps"]
     for k in range(2):
-        # Every stage begins with its full connect segment (phase 0), then the skill (1).
-        assert np.all(info["phase"][info["stage"] == k][:connect] == 0)
+        # Every stage is its connect segment (phase 0: the path, then `settle` steps), then the
+        # skill (1), then holding (2).
+        ph = info["phase"][info["stage"] == k]
+        assert ph[0] == 0 and np.all(np.diff(ph) >= 0)
+        assert settle < (ph == 0).sum() <= connect
         first = int(np.argmax((info["phase"] == 1) & (info["stage"] == k)))
         err = np.linalg.norm(eef[first, :3, 3] - info["init_pose"][k, :3, 3])
         assert err < 0.02, (k, err)

@@ -6,10 +6,11 @@ Per stage k (one environment; batch with vmap):
   2. IK (`planning.ik`) to the initiation pose from the current arm configuration;
   3. RRT-connect (`planning.rrt`) from here to there, checking the arm (and, while the gripper is
      closed, the previous stage's object, carried rigidly) against the scene;
-  4. follow the path for `connect_steps` control steps through the joint-position mode (the
-     env's mixed mode, so connect and skill steps share one scan and one compiled step);
-  5. replay the skill segment open loop (OSC targets + action noise, the gripper copied) for the
-     longest segment's length, holding the final target once this segment is used up.
+  4. follow the path through the joint-position mode (the env's mixed mode, so connect and skill
+     steps share one scan and one compiled step) until `settle_steps` after its last target, as
+     the hybrid policy does (`hsp.HSPConfig.settle_steps`), at most `connect_steps`;
+  5. replay the skill segment open loop (OSC targets + action noise, the gripper copied), then
+     hold its final target until the stage's `connect_steps + longest segment` steps are used.
 The stages are one `lax.scan` (its body compiles once however many stages a task has). Every
 step is recorded (`collect.record_step`) with its phase (0 connect, 1 skill, 2 holding) and stage.
 Failures (IK, plan) are counted per stage and the episode is still run: the success filter
@@ -38,7 +39,10 @@ class SkillGenConfig:
     action_noise: std of the noise on the normalised arm actions of the skill replay.
     selection: source selection, "random" or "nearest".
     nearest_k: the k of "nearest".
-    connect_steps: control steps given to each connect segment.
+    connect_steps: most control steps of a connect segment.
+    settle_steps: control steps the connect waits after its last joint target before the skill
+      starts. Waiting longer is harmful: a held needle slips out of a stationary grasp within
+      15-25 steps (seen on the CPU), so the skill must follow the arrival.
     joint_step: largest joint change per control step along the path (rad; 0.08 = 1.6 rad/s).
     margin: planner clearance to obstacles (m).
     ik: IK settings.
@@ -49,6 +53,7 @@ class SkillGenConfig:
     selection: str = "random"
     nearest_k: int = 3
     connect_steps: int = 60
+    settle_steps: int = 5
     joint_step: float = 0.08
     margin: float = 0.005
     ik: ik_lib.IKConfig = ik_lib.IKConfig()
@@ -140,14 +145,16 @@ class SkillGen:
 
             length = src.length[s, k]
             n_connect = cfg.connect_steps
+            # The skill starts once the arm has settled at the path's end (or the budget is up).
+            n_start = jnp.minimum(diag["steps_needed"] + cfg.settle_steps, n_connect)
 
             # Connect and skill steps share one scan and one (mixed-mode) physics step, so the
             # episode compiles a single env step.
             def body(carry, xs):
                 state, grip = carry
                 t, key = xs
-                connecting = t < n_connect
-                u = jnp.clip(t - n_connect, 0, length - 1)
+                connecting = t < n_start
+                u = jnp.clip(t - n_start, 0, length - 1)
                 T = seg[u]
                 g_skill = src.gripper[s, k, u]
                 arm = osc_towards(state, T[:3, 3], T[:3, :3])
@@ -162,7 +169,7 @@ class SkillGen:
                 )
                 action = jnp.where(connecting, jnp.concatenate([moved, grip[None]]), skill_action)
                 rec = collect.record_step(self.task, env, state, action)
-                phase = jnp.where(connecting, 0, jnp.where(t - n_connect < length, 1, 2))
+                phase = jnp.where(connecting, 0, jnp.where(t - n_start < length, 1, 2))
                 grip = jnp.where(connecting, grip, g_skill)
                 return (nxt, grip), (rec, nxt.info["success"], nxt.info["unstable"], phase)
 
