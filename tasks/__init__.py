@@ -6,10 +6,12 @@
 from rgen_jax.task import Task
 from tasks.coffee import Coffee
 from tasks.threading import Threading
+from tasks.three_piece_assembly import ThreePieceAssembly
 
 REGISTRY: dict[str, type[Task]] = {
     Threading.name: Threading,
     Coffee.name: Coffee,
+    ThreePieceAssembly.name: ThreePieceAssembly,
 }
 
 
