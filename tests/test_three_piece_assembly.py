@@ -1,5 +1,5 @@
-"""Three Piece Assembly: success and stage checks on constructed states, reset samplers, stages,
-registry."""
+"""Three Piece Assembly: success and stage checks on constructed states (kinematics and settled
+physics), reset samplers, stages, registry."""
 
 import jax
 import jax.numpy as jnp
@@ -73,6 +73,39 @@ def test_success_and_insert_checks_on_constructed_states(task):
     ):
         assert bool(got_insert) == want_insert, f"{name}: first_piece_assembled={got_insert}"
         assert bool(got_ok) == want_ok, f"{name}: success={got_ok}"
+
+
+@pytest.mark.slow
+def test_a_seated_assembly_settles_and_passes_a_misaligned_one_fails(task):
+    """Under MJX contact softness a seated piece_2 stays inside the 2 cm height band (about 1 mm
+    of margin) and in place; one turned so that its slot crosses the ridge rests too high."""
+    env = task.make_env()
+    seated = _qpos(task, _SEATED_1, _SEATED_2 + [0, 0, 0.002])
+    crossed = _qpos(task, _SEATED_1, _SEATED_2 + [0, 0, 0.066], yaw_2=1.87)
+
+    @jax.jit
+    def settle(q):
+        s = env.reset(jax.random.PRNGKey(0))  # the arm in its initial posture, clear above
+        qpos = s.data.qpos
+        for body in task.objects:
+            adr = task.free_joint_qpos(body)
+            qpos = qpos.at[adr : adr + 7].set(q[adr : adr + 7])
+        d = s.data.replace(qpos=qpos, qvel=jnp.zeros_like(s.data.qvel))
+        s = s.replace(data=mjx.forward(env.mjx_model, d))
+
+        def body(s, _):
+            s = env.step(s, jnp.zeros(7))
+            return s, task.success(s.data)
+
+        s, ok = jax.lax.scan(body, s, None, length=10)
+        return ok, s.data.xpos[task.piece_2_body], s.info["unstable"]
+
+    ok, p2, unstable = jax.device_get(settle(jnp.asarray(seated, jnp.float32)))
+    assert not unstable and ok.all(), f"success {ok}, piece_2 at {p2}"
+    # On the rim: 0.118 above the table, and where it was put.
+    np.testing.assert_allclose(p2, [_BASE[0], _BASE[1], 0.8 + 0.118], atol=0.002)
+    ok, p2, unstable = jax.device_get(settle(jnp.asarray(crossed, jnp.float32)))
+    assert not unstable and not ok.any(), f"success {ok}, piece_2 at {p2}"
 
 
 @pytest.mark.parametrize("variant", ["D0", "D2"])

@@ -2,10 +2,7 @@
 
 Stages: grasp piece_1 -> insert it into the base's hole -> grasp piece_2 -> place it on piece_1.
 
-Status: scene, reset ranges, success and stage checks only; no scripted demonstrator yet. Known
-issue: in MJX a seated piece_2, perched on the base's rim by its 3 mm leg overlap, yaws by about
-4 degrees and walks 2.5 cm within 10 control steps (CPU, 25 x 2 ms, 10 iterations), which takes
-it out of the 2 cm success band; the contact parameters of the rim need tuning before demos.
+Status: scene, reset ranges, success and stage checks; no scripted demonstrator yet.
 """
 
 import math
