@@ -56,10 +56,10 @@ def main(argv=None):
     task, demos, sources, config = gen.prepare(
         args.task, args.variant, args.source, args.mode, args.selection, args.seed
     )
-    run_batch = gen.make_batch_fn(task, sources, args.mode, config)
+    run_batch = gen.make_batch_fn(task, sources, args.mode, config)  # one device
     keys = jax.random.split(jax.random.PRNGKey(args.seed), args.batch)
     t0 = time.perf_counter()
-    compiled = run_batch.lower(keys).compile()
+    compiled = jax.jit(run_batch).lower(keys).compile()
     compile_s = time.perf_counter() - t0
     parts = pathlib.Path(args.work) / f"{args.task}_{args.mode}_{args.variant}.parts"
     shutil.rmtree(parts, ignore_errors=True)

@@ -60,7 +60,11 @@ def make_batch_fn(task, sources, mode: str, config, mesh=None):
         ref_bodies = tuple(task.model.body(s.reference_object).id for s in task.stages())
         replay = mimicgen.MimicGenReplay(env, ref_bodies, sources, config)
         episode = collect.make_episode_fn(task, env, (replay.init, replay.step), mesh)
-        return jax.jit(lambda keys: (*episode(keys), {}))
+
+        def run(keys):  # not jitted here: with several devices `episode` places its inputs
+            return (*episode(keys), {})
+
+        return run
     gen = skill.SkillGen(task, env, sources, config)
 
     def one(key):
