@@ -25,6 +25,8 @@ def main(argv=None) -> int:
                    help=f"comma-separated, from {','.join(hsp_lib.VARIANTS)}")  # fmt: skip
     p.add_argument("--episodes", type=int, default=500, help="episodes per seed")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
+    p.add_argument("--batch", type=int, help="environments per jitted batch, pooled over "
+                   "variants and seeds (default: the run's eval_batch)")  # fmt: skip
     p.add_argument("--devices", type=int, help="split the batch over this many devices (all)")
     p.add_argument("--out", help="output directory (default RUN/eval_<episodes>x<seeds>)")
     args = p.parse_args(argv)
@@ -40,6 +42,8 @@ def main(argv=None) -> int:
             raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
         if args.episodes < 1 or args.seeds < 1:
             raise ValueError("--episodes and --seeds must be >= 1")
+        if args.batch is not None and args.batch < 1:
+            raise ValueError("--batch must be >= 1")
         parallel.make_mesh(args.devices)  # validates --devices
         for kind in ("pose", "skill", "term"):
             if not (run.models / kind).exists():
@@ -58,6 +62,7 @@ def main(argv=None) -> int:
         out_dir=out,
         force=True,
         devices=args.devices,
+        batch=args.batch,
     )
     return 0
 

@@ -95,6 +95,7 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None
             "timestep": config.timestep or float(m.opt.timestep),
             "n_substeps": config.n_substeps,
             "solver_iterations": config.solver_iterations or int(m.opt.iterations),
+            "ls_iterations": config.ls_iterations or int(m.opt.ls_iterations),
             "cone": config.cone or ("elliptic" if int(m.opt.cone) == 1 else "pyramidal"),
         },
         "wall_s": round(wall, 2),
@@ -115,6 +116,7 @@ def main(argv=None):
     p.add_argument("--timestep", type=float, help="override EnvConfig.timestep (s)")
     p.add_argument("--iterations", type=int, help="override the solver iterations")
     p.add_argument("--cone", choices=["elliptic", "pyramidal"], help="override the friction cone")
+    p.add_argument("--ls-iterations", type=int, help="override the linesearch iterations")
     p.add_argument("--scene", help="MJCF to load instead of the task's (a contact-parameter sweep)")
     p.add_argument("--tag", default="", help="label stored with each row")
     p.add_argument("--lock", help="flock this file around the timed rollout (parallel jobs)")
@@ -131,6 +133,8 @@ def main(argv=None):
         overrides["solver_iterations"] = args.iterations
     if args.cone:
         overrides["cone"] = args.cone
+    if args.ls_iterations:
+        overrides["ls_iterations"] = args.ls_iterations
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
     for variant in args.variant:

@@ -44,9 +44,27 @@ def _time(fn, arg, calls: int) -> float:
     return (time.perf_counter() - t0) / calls * 1e3
 
 
-def profile(task_name, batch, calls, cone, iterations, solver_name, numerics, lock, out):
+def unroll_linesearch() -> None:
+    """Experiment: unroll MJX's linesearch scan (`solver._while_loop_scan`) into straight-line
+    code with masked updates, so XLA can fuse across its iterations (same results)."""
+
+    def unrolled(cond_fun, body_fun, init_val, max_iter):
+        val, go = init_val, cond_fun(init_val)
+        for _ in range(max_iter):
+            nxt = body_fun(val)
+            val = jax.tree.map(lambda a, b, go=go: jnp.where(go, a, b), nxt, val)
+            go = go & cond_fun(nxt)
+        return val
+
+    solver._while_loop_scan = unrolled
+
+
+def profile(task_name, batch, calls, cone, iterations, solver_name, numerics, lock, out,
+            ls_iterations=None, substeps=None, timestep=None):  # fmt: skip
+    overrides = {k: v for k, v in (("n_substeps", substeps), ("timestep", timestep),
+                                   ("ls_iterations", ls_iterations)) if v}  # fmt: skip
     cfg = EnvConfig(cone=cone, solver_iterations=iterations, cameras=(), horizon=10**9,
-                    terminate_on_success=False)  # fmt: skip
+                    terminate_on_success=False, **overrides)  # fmt: skip
     task = tasks.make(task_name, "D2", env_config=cfg)
     task.model = with_numerics(task.scene, numerics)
     if solver_name is not None:
@@ -89,6 +107,11 @@ def profile(task_name, batch, calls, cone, iterations, solver_name, numerics, lo
             "solver_iterations": int(env.mj_model.opt.iterations),
             "ls_iterations": int(env.mj_model.opt.ls_iterations),
             "cone": _cone_name(env),
+            "substeps": env.config.n_substeps,
+            "timestep": float(env.mj_model.opt.timestep),
+            "precision": str(jax.config.jax_default_matmul_precision),
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "unrolled_linesearch": solver._while_loop_scan.__name__ == "unrolled",
             "ncon": int(data._impl.contact.dist.shape[-1]),
             "nefc": int(data._impl.efc_J.shape[-2]),
             "ms": {k: round(v, 3) for k, v in ms.items()},
@@ -112,18 +135,29 @@ def main(argv=None):
     p.add_argument("--cone", choices=["elliptic", "pyramidal"])
     p.add_argument("--iterations", type=int, help="solver iterations (default: the MJCF's)")
     p.add_argument("--solver", choices=["newton", "cg"], help="default: the MJCF's (Newton)")
+    p.add_argument("--ls-iterations", type=int, help="linesearch iterations (default: the MJCF's)")
+    p.add_argument("--substeps", type=int, help="physics substeps per control step (default 25)")
+    p.add_argument("--timestep", type=float, help="physics timestep, s (default 0.002)")
+    p.add_argument("--precision", default="highest", choices=["highest", "high", "default"],
+                   help="jax_default_matmul_precision")  # fmt: skip
     p.add_argument("--numeric", action="append", default=[], metavar="KEY=VALUE",
                    help="add/override an MJX numeric, e.g. max_contact_points=24")  # fmt: skip
+    p.add_argument("--unroll-ls", action="store_true",
+                   help="experiment: unroll MJX's linesearch loop (unroll_linesearch)")  # fmt: skip
     p.add_argument("--lock", help="flock this file around the timed calls (parallel jobs)")
     p.add_argument("--out", help="append JSON lines to this file")
     args = p.parse_args(argv)
     numerics = parse_numerics(p, args.numeric)
     if args.batch < 1 or args.calls < 1:
         p.error("--batch and --calls must be >= 1")
-    jax.config.update("jax_default_matmul_precision", "highest")
+    if args.ls_iterations is not None and args.ls_iterations < 1:
+        p.error("--ls-iterations must be >= 1")
+    jax.config.update("jax_default_matmul_precision", args.precision)
+    if args.unroll_ls:
+        unroll_linesearch()
     for name in args.task:
         profile(name, args.batch, args.calls, args.cone, args.iterations, args.solver, numerics,
-                args.lock, args.out)  # fmt: skip
+                args.lock, args.out, args.ls_iterations, args.substeps, args.timestep)  # fmt: skip
 
 
 if __name__ == "__main__":

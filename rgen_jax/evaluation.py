@@ -1,7 +1,9 @@
 """Batched evaluation of HSP variants: rollouts -> metrics -> markdown / CSV / JSON tables.
 
-For each variant and seed, `episodes` fresh resets run as jitted batches of `batch` through
-`HSP.rollout` (one compiled function serves every variant). Per variant: success rate (mean
+Every (variant, seed, episode) is one environment of a pooled batch: the variants share each
+jitted batch of `batch` environments (`HSP.rollout` with a per-environment `Mode`), which on a
+GPU costs about what one variant alone does, since a batched MJX step is latency-bound. Episode
+`i` of a seed starts from the same reset under every variant. Per variant: success rate (mean
 over seeds, and a Wilson 95 % interval on all episodes pooled), per-stage success (the share of
 episodes in which each stage terminated), mean control steps of successful episodes, planner
 calls / failures / replans per episode, unstable episodes (counted as failures and reported),
@@ -15,6 +17,7 @@ import pathlib
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from rgen_jax import hsp as hsp_lib
@@ -41,7 +44,7 @@ def make_rollout(policy: hsp_lib.HSP, horizon: int, trace: int = 0, mesh=None):
     def fn(models, md, keys):
         return policy.rollout(models, md, keys, horizon, trace)
 
-    run = parallel.data_parallel(fn, mesh, (None, None, 0), (0, 1 if trace else None))
+    run = parallel.data_parallel(fn, mesh, (None, 0, 0), (0, 1 if trace else None))
     if mesh is None or mesh.size == 1 or not trace:
         return run
 
@@ -64,6 +67,12 @@ def episode_keys(seed: int, start: int, n: int) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(np.arange(start, start + n))
 
 
+def make_jobs(variants: list[str], seeds: list[int], episodes: int) -> list[tuple[str, int, int]]:
+    """(variant, seed, episode) per environment, variants interleaved within each episode, so a
+    batch's first environments hold episode 0 of every variant (the video traces)."""
+    return [(v, seed, i) for seed in seeds for i in range(episodes) for v in variants]
+
+
 def evaluate(
     policy: hsp_lib.HSP,
     models: hsp_lib.Models,
@@ -74,37 +83,51 @@ def evaluate(
     horizon: int,
     log=print,
     rollout=None,
+    videos: int = 0,
 ) -> tuple[dict, dict]:
     """Metrics per variant (see the module docstring) and, per variant, the qpos trace
-    (T, n, nq) of the first batch of the first seed (the rollout's `trace` environments).
-    `rollout` reuses a compiled one (`make_rollout`)."""
+    (T, videos, nq) of its first `videos` episodes of the first seed. `rollout` reuses a
+    compiled one (`make_rollout`, whose `trace` must be `videos * len(variants)`)."""
     unknown = [v for v in variants if v not in hsp_lib.VARIANTS]
     if unknown:
         raise ValueError(f"unknown variants {unknown}; choose from {sorted(hsp_lib.VARIANTS)}")
-    rollout = rollout or make_rollout(policy, horizon)
+    if videos * len(variants) > batch:
+        raise ValueError(f"{videos} videos of {len(variants)} variants need a batch of at least "
+                         f"{videos * len(variants)}, got {batch}")  # fmt: skip
+    rollout = rollout or make_rollout(policy, horizon, trace=videos * len(variants))
     stage_names = [s.name for s in policy.stages]
-    results, traces = {}, {}
+    jobs = make_jobs(variants, seeds, episodes)
+    flags = {v: hsp_lib.VARIANTS[v] for v in variants}
+    outs, traces, wall = [], {}, 0.0
+    for start in range(0, len(jobs), batch):
+        chunk = jobs[start : start + batch]
+        padded = chunk + [chunk[-1]] * (batch - len(chunk))  # rerun; its results are dropped
+        keys = jnp.stack([episode_keys(seed, i, 1)[0] for _, seed, i in padded])
+        md = hsp_lib.Mode(*(
+            jnp.asarray([flags[v].get(f, False) for v, _, _ in padded], bool)
+            for f in ("priv_pose", "replan", "learned_term")
+        ))  # fmt: skip
+        t0 = time.perf_counter()
+        h, qpos = jax.device_get(rollout(models, md, keys))
+        wall += time.perf_counter() - t0
+        if start == 0 and qpos is not None:
+            for k, v in enumerate(variants):
+                traces[v] = np.asarray(qpos)[:, k :: len(variants)][:, :videos]
+        outs.append(jax.tree.map(lambda x, n=len(chunk): np.asarray(x)[:n], h))
+        log(f"batch {start // batch + 1}/{-(-len(jobs) // batch)}: {len(chunk)} episodes, "
+            f"{wall:.0f} s so far")  # fmt: skip
+    h_all = jax.tree.map(lambda *x: np.concatenate(x), *outs)
+    job_variant = np.asarray([v for v, _, _ in jobs])
+    job_seed = np.asarray([seed for _, seed, _ in jobs])
+    results = {}
     for variant in variants:
-        md = hsp_lib.mode(**hsp_lib.VARIANTS[variant])
-        per_seed, finals, wall = [], [], 0.0
-        for seed in seeds:
-            outs = []
-            for start in range(0, episodes, batch):
-                n = min(batch, episodes - start)
-                keys = episode_keys(seed, start, batch)
-                t0 = time.perf_counter()
-                h, qpos = jax.device_get(rollout(models, md, keys))
-                wall += time.perf_counter() - t0
-                if variant not in traces and qpos is not None:
-                    traces[variant] = np.asarray(qpos)
-                outs.append(jax.tree.map(lambda x, n=n: np.asarray(x)[:n], h))
-            h = jax.tree.map(lambda *x: np.concatenate(x), *outs)
-            ok = h.success & ~h.unstable
-            per_seed.append(float(ok.mean()))
-            finals.append(h)
-            log(f"{variant} seed {seed}: success {ok.mean():.1%} ({int(ok.sum())}/{len(ok)})")
-        h = jax.tree.map(lambda *x: np.concatenate(x), *finals)
+        sel = job_variant == variant
+        h = jax.tree.map(lambda x, sel=sel: x[sel], h_all)
         ok = h.success & ~h.unstable
+        per_seed = [float(ok[job_seed[sel] == seed].mean()) for seed in seeds]
+        for seed, rate in zip(seeds, per_seed, strict=True):
+            n = int((job_seed[sel] == seed).sum())
+            log(f"{variant} seed {seed}: success {rate:.1%} ({round(rate * n)}/{n})")
         lo, hi = wilson_interval(int(ok.sum()), len(ok))
         results[variant] = {
             "success": float(np.mean(per_seed)),
@@ -119,7 +142,8 @@ def evaluate(
             "plan_failures_per_episode": float(h.plan_failures.mean()),
             "replans_per_episode": float(h.replans.mean()),
             "unstable": int(h.unstable.sum()),
-            "episodes_per_s": float(len(ok) / max(wall, 1e-9)),
+            # Pooled: all variants' episodes over the wall time of the shared batches.
+            "episodes_per_s": float(len(jobs) / max(wall, 1e-9)),
             "wall_s": wall,
         }
     return results, traces

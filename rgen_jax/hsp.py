@@ -217,8 +217,8 @@ class HSP:
     def _predict(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
         """Initiation pose at a stage's start; with replanning, a fresh prediction every step."""
         rng, rng_t = jax.random.split(h.rng)
-        # The learned predictor runs only where it is used (Mode is not batched, so under vmap
-        # this stays a real branch and HSP-Priv pays for no pose network).
+        # The learned predictor runs only where it is used (with one Mode for the batch this
+        # stays a real branch under vmap and HSP-Priv pays for no pose network).
         T_learned = jax.lax.cond(
             md.priv_pose,
             lambda: jnp.eye(4),
@@ -316,20 +316,37 @@ class HSP:
             need_plan=jnp.zeros_like(need),
         )
 
+    def predict_batch(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
+        """`_predict` over the batch; `md` is one variant for the whole batch (scalar fields)
+        or one per environment ((B,) fields), so that several variants share one batch
+        (`evaluation.evaluate`). Per environment, the variant branches become selects, so every
+        environment then pays for the pose and termination networks."""
+        axis = 0 if jnp.ndim(md.priv_pose) else None
+        fn = jax.vmap(lambda mm, hh, ss: self._predict(models, mm, hh, ss), in_axes=(axis, 0, 0))
+        return fn(md, h, s)
+
+    def advance_batch(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
+        """`_advance` over the batch; `md` as in `predict_batch`."""
+        axis = 0 if jnp.ndim(md.priv_pose) else None
+        fn = jax.vmap(lambda mm, hh, ss: self._advance(models, mm, hh, ss), in_axes=(axis, 0, 0))
+        return fn(md, h, s)
+
     def step(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
-        """One control step of the batch: (h (B,), s (B,)) -> (h, s)."""
-        h = jax.vmap(lambda hh, ss: self._predict(models, md, hh, ss))(h, s)
+        """One control step of the batch: (h (B,), s (B,)) -> (h, s); `md` one variant for the
+        batch or one per environment (`predict_batch`)."""
+        h = self.predict_batch(models, md, h, s)
         h = self._plan_batch(h, s)
         action, h = jax.vmap(lambda hh, ss: self._act(models, hh, ss))(h, s)
         s = jax.vmap(lambda ss, a: self.env.step(ss, a, env_lib.MIXED))(s, action)
-        h = jax.vmap(lambda hh, ss: self._advance(models, md, hh, ss))(h, s)
+        h = self.advance_batch(models, md, h, s)
         return h, s
 
     def rollout(
         self, models: Models, md: Mode, keys: jax.Array, horizon: int, trace: int = 0
     ) -> tuple[HSPState, jax.Array | None]:
-        """Episodes from fresh resets for `keys` (B, 2); returns the final policy states and,
-        for the first `trace` environments, qpos per step (T, trace, nq) for videos."""
+        """Episodes from fresh resets for `keys` (B, 2) under `md` (one variant, or one per
+        environment); returns the final policy states and, for the first `trace` environments,
+        qpos per step (T, trace, nq) for videos."""
 
         def reset(key):
             k_env, k_h = jax.random.split(key)

@@ -47,7 +47,8 @@ class PipelineConfig:
     hidden: trunk MLP widths of every model.
     bc_steps, bc_batch, bc_lr: behaviour-cloning schedule of every model.
     variants: HSP variants evaluated.
-    eval_episodes, eval_seeds, eval_batch: evaluation size.
+    eval_episodes, eval_seeds: evaluation size (episodes per variant and seed).
+    eval_batch: environments per jitted evaluation batch, pooled over variants and seeds.
     horizon: evaluation horizon (control steps).
     videos: rollout GIFs written per variant.
     seed: seed of every step.
@@ -68,7 +69,7 @@ class PipelineConfig:
     variants: tuple[str, ...] = ("hsp_priv", "hsp", "hsp_replan")
     eval_episodes: int = 500
     eval_seeds: tuple[int, ...] = (0, 1, 2)
-    eval_batch: int = 500
+    eval_batch: int = 1500
     horizon: int = 400
     videos: int = 2
     seed: int = 0
@@ -90,7 +91,7 @@ PRESETS = {
         bc_lr=1e-3,
         eval_episodes=2,
         eval_seeds=(0,),
-        eval_batch=2,
+        eval_batch=6,
         videos=1,
     ),
 }
@@ -307,8 +308,9 @@ def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
 
 
 def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_dir=None,
-                  force=False, devices=None, log=print) -> dict | None:  # fmt: skip
-    """Evaluate the run's policy; with several devices the batch is rounded up to a multiple of
+                  force=False, devices=None, log=print, batch=None) -> dict | None:  # fmt: skip
+    """Evaluate the run's policy; `batch` (default `eval_batch`) environments per jitted call,
+    pooled over variants and seeds; with several devices it is rounded up to a multiple of
     them (episode keys do not depend on the batch, so the results do not change)."""
     cfg = run.cfg
     out = pathlib.Path(out_dir) if out_dir else run.eval
@@ -320,13 +322,16 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
     horizon = cfg.horizon
     episodes = episodes or cfg.eval_episodes
     mesh = parallel.make_mesh(devices)
-    batch = -(-min(cfg.eval_batch, episodes) // mesh.size) * mesh.size
+    seeds = list(seeds or cfg.eval_seeds)
+    jobs = len(variants) * len(seeds) * episodes
+    batch = -(-min(batch or cfg.eval_batch, jobs) // mesh.size) * mesh.size
     t0 = time.perf_counter()
-    trace = min(cfg.videos, batch // mesh.size)
+    videos = min(cfg.videos, episodes, batch // mesh.size // len(variants))
+    trace = videos * len(variants)
     rollout = evaluation.make_rollout(policy, horizon, trace=trace, mesh=mesh)
     results, traces = evaluation.evaluate(
-        policy, models, variants, episodes, list(seeds or cfg.eval_seeds), batch, horizon,
-        log=lambda s: log(f"[evaluate] {s}"), rollout=rollout,
+        policy, models, variants, episodes, seeds, batch, horizon,
+        log=lambda s: log(f"[evaluate] {s}"), rollout=rollout, videos=videos,
     )  # fmt: skip
     meta = {"task": cfg.task, "variant": cfg.variant, "obs": cfg.obs, "horizon": horizon,
             "device": jax.devices()[0].device_kind, "devices": mesh.size, "batch": batch,

@@ -137,3 +137,31 @@ def test_phases_advance_connect_skill_next_stage_done(setup):
         assert h4.stage_done.tolist() == [True, True] and not bool(h4.need_pose)
     finally:
         policy._terms = saved
+
+
+def test_variants_per_environment_match_each_variant_alone(setup):
+    """Evaluation pools variants in one batch (a Mode per environment): each environment must
+    predict and advance exactly as a batch of its variant alone would."""
+    _, policy, models, state = setup
+    names = ["hsp_priv", "hsp", "hsp_replan", "hsp_replan_learned_term"]
+    mds = [hsp_lib.mode(**hsp_lib.VARIANTS[n]) for n in names]
+    pooled = jax.tree.map(lambda *x: jnp.stack(x), *mds)
+    h0 = policy.init(jax.random.PRNGKey(1), state)
+    # Environment 2 is in transit 6 cm from the learned prediction (replans), the others start.
+    far = geometry.pose_matrix(jnp.array([0.1, 0.2, 0.96]), jnp.eye(3))
+    hs = [h0, h0, h0.replace(need_pose=jnp.zeros((), bool), target=far), h0]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *hs)
+    states = jax.tree.map(lambda x: jnp.stack([x] * len(names)), state)
+    predict, advance = jax.jit(policy.predict_batch), jax.jit(policy.advance_batch)
+    together = predict(models, pooled, batch, states)
+    for i, md in enumerate(mds):
+        alone = predict(models, md, batch, states)
+        for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone), strict=True):
+            np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b)[i])
+    assert together.replans.tolist() == [0, 0, 1, 0]
+    stepped = together.replace(phase=jnp.full(len(names), hsp_lib.SKILL))
+    together = advance(models, pooled, stepped, states)
+    for i, md in enumerate(mds):
+        alone = advance(models, md, stepped, states)
+        for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone), strict=True):
+            np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b)[i])
