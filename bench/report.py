@@ -113,6 +113,31 @@ def main(paths):
                 f"| {r['demos_per_s']:.2f} | {_fmt(r['projected_s_to_1000'], 0)} |"
             )
 
+    prof = [r for r in rows if r.get("bench") == "step_profile"]
+    if prof:
+        print()
+        print(
+            "| card | date | scene | batch | solver, it., ls it., cone | setting | contacts / efc "
+            "| kinematics ms | collision ms | constraints ms | solver ms | mjx.step ms "
+            "| control step ms | control steps/s |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in prof:
+            ms = r["ms"]
+            setting = ", ".join(
+                x for x in (r.get("xla_flags", "").replace("--xla_gpu_", ""),
+                            "unrolled linesearch" if r.get("unrolled_linesearch") else "")
+                if x
+            ) or "default"  # fmt: skip
+            print(
+                f"| {r['device']} | {r['date']} | {r['scene']} | {r['batch']} "
+                f"| {r['solver']}, {r['solver_iterations']}, {r['ls_iterations']}, {r['cone']} "
+                f"| {setting} | {r['ncon']} / {r['nefc']} | {ms['kinematics_inertia']:.1f} "
+                f"| {ms['collision']:.1f} | {ms['make_constraint']:.1f} | {ms['solver']:.1f} "
+                f"| {ms['mjx_step']:.1f} | {ms['control_step']:.0f} "
+                f"| {r['control_steps_per_s']:,.0f} |"
+            )
+
 
 if __name__ == "__main__":
     main(sys.argv[1:])

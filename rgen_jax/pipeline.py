@@ -40,7 +40,9 @@ class PipelineConfig:
     source_variant: reset range of the source demos.
     variant: reset range of generation and evaluation (paper: D2).
     num_generate: skill-mode demos to generate (paper: 1000).
-    gen_batch: generation attempts per jitted batch.
+    gen_batch: generation attempts per jitted batch (paper preset: 2304, one batch yields about
+      1000 Threading demos and fits an 80 GB H100; a task-scene step is latency-bound below
+      about 4096 environments, so larger batches cost little more time per batch).
     max_attempts: generation gives up after this many attempts.
     obs: "image" (84x84 cameras + proprioception, the paper) or "state" (privileged object
       state + proprioception; fast, for CPUs).
@@ -59,7 +61,7 @@ class PipelineConfig:
     source_variant: str = "D0"
     variant: str = "D2"
     num_generate: int = 1000
-    gen_batch: int = 1024
+    gen_batch: int = 2304
     max_attempts: int = 200_000
     obs: str = "image"
     hidden: tuple[int, ...] = (512, 512)
