@@ -52,6 +52,11 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
         assert r["plans_per_episode"] >= 1.0  # every episode planned its first connect segment
     history = json.loads((root / "models" / "history.json").read_text())
     assert {"pose/grasp_needle", "skill/thread", "term/thread"} <= set(history)
+    # Every attempt's plan either succeeded or failed for exactly one recorded reason.
+    stats = json.loads((root / "generated.stats.json").read_text())
+    for stage, ok in stats["plan_success"].items():
+        why = [stats["plan_failure"][k][stage] for k in ("ik", "rrt", "budget")]
+        assert min(why) >= 0.0 and abs(ok + sum(why) - 1.0) < 1e-9, (stage, ok, why)
 
 
 @pytest.mark.slow

@@ -86,6 +86,8 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
     plan_hits = np.zeros(len(task.stages()), np.int64)
+    # Why plans fail, per stage: IK, RRT, or a path longer than the connect budget.
+    fail_hits = {k: np.zeros(len(task.stages()), np.int64) for k in ("ik", "rrt", "budget")}
     unstable_at: dict[str, int] = {}  # "stage <k> phase <p>" of the first unstable step
     done = sorted(parts.glob("batch_*.hdf5"))
     for path in done:
@@ -95,6 +97,8 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             stats[key] += b[key]
         stage_hits += np.asarray(b["stage_hits"], np.int64)
         plan_hits += np.asarray(b.get("plan_hits", [0] * len(plan_hits)), np.int64)
+        for k in fail_hits:
+            fail_hits[k] += np.asarray(b.get("plan_failures", {}).get(k, [0] * len(plan_hits)))
         for where, n in b.get("unstable_at", {}).items():
             unstable_at[where] = unstable_at.get(where, 0) + n
     if done:
@@ -123,6 +127,12 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             demos.append(demo)
         hits = _stage_hits(task, records, success).sum(axis=0)
         plans = np.asarray(extra["plan_ok"]).sum(axis=0) if extra else np.zeros_like(hits)
+        fails = {k: np.zeros_like(hits) for k in fail_hits}
+        if extra:
+            ik, rrt = np.asarray(extra["ik_ok"]), np.asarray(extra["rrt_ok"])
+            long = np.asarray(extra["steps_needed"]) > config.connect_steps
+            fails = {"ik": (~ik).sum(0), "rrt": (ik & ~rrt).sum(0),
+                     "budget": (ik & rrt & long).sum(0)}  # fmt: skip
         where = {}
         if extra:
             for i in np.flatnonzero(unstable.any(axis=1)):
@@ -137,6 +147,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             "wall_s": wall,
             "stage_hits": hits.tolist(),
             "plan_hits": plans.tolist(),
+            "plan_failures": {k: np.asarray(v).tolist() for k, v in fails.items()},
             "unstable_at": where,
         }
         part_args = {"task": task.name, "variant": task.variant, "batch_stats": batch_stats}
@@ -145,6 +156,8 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             stats[key] += batch_stats[key]
         stage_hits += hits
         plan_hits += plans
+        for k in fail_hits:
+            fail_hits[k] += np.asarray(fails[k], np.int64)
         for key, n in where.items():
             unstable_at[key] = unstable_at.get(key, 0) + n
         batch_idx += 1
@@ -163,6 +176,13 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             s.name: float(plan_hits[k] / max(stats["attempts"], 1))
             for k, s in enumerate(task.stages())
         }
+        # Share of attempts whose stage-k plan failed at IK, at RRT (IK fine), or ran over the
+        # connect budget (both fine).
+        stats["plan_failure"] = {
+            why: {s.name: float(v[k] / max(stats["attempts"], 1))
+                  for k, s in enumerate(task.stages())}
+            for why, v in fail_hits.items()
+        }  # fmt: skip
     return stats
 
 

@@ -2,7 +2,7 @@
 
 Stages: grasp piece_1 -> insert it into the base's hole -> grasp piece_2 -> place it on piece_1.
 
-Status: scene, reset ranges, success and stage checks; no scripted demonstrator yet.
+The scripted demonstrator is `tasks/three_piece_assembly/demo.py`.
 """
 
 import math
@@ -83,6 +83,13 @@ class ThreePieceAssembly(Task):
         over = jnp.linalg.norm(p1[:2] - p2[:2]) < XY_TOLERANCE
         height = jnp.abs(p2[2] - (b[2] + PIECE_2_HEIGHT)) < Z_TOLERANCE
         return self.first_piece_assembled(d) & over & height & ~self.piece_2_grasped(d)
+
+    def demonstrator(self):
+        from tasks.three_piece_assembly import demo  # noqa: PLC0415 (demo reads this task)
+
+        return demo.init_script, lambda env, script, state: demo.script_step(
+            self, env, script, state
+        )
 
     def stages(self) -> tuple[Stage, ...]:
         return (

@@ -1,0 +1,183 @@
+"""Scripted Three Piece Assembly demonstrator: grasp piece_1 by its ridge, lower it into the
+base's hole square to the frame, let go; grasp piece_2 by its knob, carry it over piece_1 with
+its slot along the ridge, lower it until it rests, let go.
+
+Reads privileged object poses; runs under `vmap`. Per-episode variety: hover height, grasp
+point along the ridge, grasp depth, speed, carrying height and random pauses.
+
+A carried piece is servoed by its own pose, wherever it sits in the hand: the hand's position
+target is its current position plus the piece's remaining offset, and its rotation target is its
+current rotation turned about the vertical by the piece's remaining yaw error. The tight fits
+set the tolerances: piece_1's plate has 6 mm of play in the hole (about 6 degrees of yaw), and
+piece_2's slot is 6 mm wider than the ridge (about 3 degrees), so each piece is aligned above
+its seat before it goes down.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from rgen_jax.demos import scripted
+from rgen_jax.sim.env import Env, State
+
+(
+    HOVER_1,
+    DESCEND_1,
+    GRASP_1,
+    LIFT_1,
+    ABOVE_BASE,
+    ALIGN_1,
+    LOWER_1,
+    RELEASE_1,
+    RETREAT_1,
+    HOVER_2,
+    DESCEND_2,
+    GRASP_2,
+    LIFT_2,
+    ABOVE_PIECE_1,
+    ALIGN_2,
+    LOWER_2,
+    RELEASE_2,
+    RETREAT_2,
+) = range(18)
+_BASE_HALF_Z = 0.019  # base frame half-height: the table top is at base z - this
+_P1_HALF_Z = 0.051  # piece_1 body frame above its plate's bottom (= ridge top below)
+_P2_HALF_Z = 0.08  # piece_2 body frame above its legs' bottom (= knob top below)
+_KNOB_DZ = 0.06  # knob centre above piece_2's frame
+_CLEAR = 0.19  # carrying height of a piece's bottom above the table (piece_2 stands 0.16)
+
+
+def init_script(rng: jax.Array) -> scripted.ScriptState:
+    """Per-episode random parameters of the demonstrator."""
+    keys = jax.random.split(rng, 7)
+    params = {
+        "hover_dz": jax.random.uniform(keys[0], (), minval=0.04, maxval=0.08),
+        "ridge_dy": jax.random.uniform(keys[1], (), minval=-0.004, maxval=0.004),
+        "grasp_depth": jax.random.uniform(keys[2], (), minval=0.016, maxval=0.024),
+        "speed": jax.random.uniform(keys[3], (), minval=0.6, maxval=1.0),
+        "carry_dz": jax.random.uniform(keys[4], (), minval=0.0, maxval=0.03),
+        "knob_dz": jax.random.uniform(keys[5], (), minval=-0.004, maxval=0.004),
+    }
+    zero = jnp.zeros((), jnp.int32)
+    return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[6])
+
+
+def _yaw(rot: jax.Array) -> jax.Array:
+    return jnp.arctan2(rot[1, 0], rot[0, 0])
+
+
+def _nearest_turn(delta: jax.Array, period: float) -> jax.Array:
+    """`delta` wrapped into [-period / 2, period / 2) (a symmetry of `period` radians)."""
+    return delta - period * jnp.round(delta / period)
+
+
+def _rot_z(angle: jax.Array) -> jax.Array:
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _top_down(yaw: jax.Array) -> jax.Array:
+    """grip_site rotation pointing down with the pads closing along the world direction `yaw`."""
+    return scripted.top_down_rotation(jnp.array([jnp.cos(yaw), jnp.sin(yaw), 0.0]))
+
+
+def script_step(task, env: Env, script: scripted.ScriptState, state: State):
+    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+    d = state.data
+    p = script.params
+    base, p1, p2 = (d.xpos[b] for b in (task.base_body, task.piece_1_body, task.piece_2_body))
+    rot_b, rot_1, rot_2 = (
+        d.xmat[b].reshape(3, 3) for b in (task.base_body, task.piece_1_body, task.piece_2_body)
+    )
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
+    table = base[2] - _BASE_HALF_Z
+    hand_yaw = _yaw(eef_rot)
+
+    # piece_1: pads across the ridge (along piece_1's x), the turn of at most 90 degrees.
+    g1_yaw = hand_yaw + _nearest_turn(_yaw(rot_1) - hand_yaw, jnp.pi)
+    rot_g1 = _top_down(g1_yaw)
+    grasp_1 = p1 + rot_1 @ jnp.array([0.0, p["ridge_dy"], _P1_HALF_Z - p["grasp_depth"]])
+
+    # Into the hole: the plate square to the base (a 90-degree symmetry), centred on it.
+    turn_1 = _nearest_turn(_yaw(rot_b) - _yaw(rot_1), jnp.pi / 2)
+    rot_1_goal = _rot_z(turn_1) @ eef_rot
+    carry_1 = jnp.array([base[0], base[1], table + _CLEAR + p["carry_dz"] + _P1_HALF_Z])
+    hover_1 = jnp.array([base[0], base[1], table + 2 * _BASE_HALF_Z + 0.015 + _P1_HALF_Z])
+    lateral_1 = (base - p1).at[2].set(0.0)
+    seat_1 = table + _P1_HALF_Z + 0.004
+    above_base = eef_pos + (carry_1 - p1)
+    align_1 = eef_pos + (hover_1 - p1)
+    lower_1 = eef_pos + lateral_1 + jnp.array([0.0, 0.0, jnp.clip(seat_1 - p1[2], -0.015, 0.0)])
+    retreat_1 = eef_pos.at[2].set(table + _CLEAR + 0.05)
+
+    # piece_2: pads across the knob along piece_2's x or y (a 90-degree symmetry).
+    g2_yaw = hand_yaw + _nearest_turn(_yaw(rot_2) - hand_yaw, jnp.pi / 2)
+    rot_g2 = _top_down(g2_yaw)
+    grasp_2 = p2 + jnp.array([0.0, 0.0, _KNOB_DZ + p["knob_dz"]])
+
+    # Onto piece_1: the slot (piece_2's y) along the ridge (piece_1's y), a 180-degree symmetry.
+    turn_2 = _nearest_turn(_yaw(rot_1) - _yaw(rot_2), jnp.pi)
+    rot_2_goal = _rot_z(turn_2) @ eef_rot
+    ridge_top = p1[2] + _P1_HALF_Z
+    carry_2 = jnp.array([p1[0], p1[1], table + _CLEAR + p["carry_dz"] + _P2_HALF_Z])
+    hover_2 = jnp.array([p1[0], p1[1], ridge_top + 0.02 + _P2_HALF_Z])
+    lateral_2 = (p1 - p2).at[2].set(0.0)
+    rest_2 = table + 2 * _BASE_HALF_Z + _P2_HALF_Z  # legs on the base's rim
+    down_2 = jnp.clip(rest_2 - 0.004 - p2[2], -0.01, 0.0)
+    lower_2 = eef_pos + lateral_2 + jnp.array([0.0, 0.0, down_2])
+    retreat_2 = eef_pos.at[2].set(table + _CLEAR + 0.1)
+
+    targets = [
+        (grasp_1.at[2].add(p["hover_dz"]), rot_g1, -1.0),  # HOVER_1
+        (grasp_1, rot_g1, -1.0),  # DESCEND_1
+        (grasp_1, rot_g1, 1.0),  # GRASP_1
+        (eef_pos.at[2].set(table + _CLEAR + 0.05), eef_rot, 1.0),  # LIFT_1
+        (above_base, rot_1_goal, 1.0),  # ABOVE_BASE
+        (align_1, rot_1_goal, 1.0),  # ALIGN_1
+        (lower_1, rot_1_goal, 1.0),  # LOWER_1
+        (eef_pos, eef_rot, -1.0),  # RELEASE_1
+        (retreat_1, eef_rot, -1.0),  # RETREAT_1
+        (grasp_2.at[2].add(p["hover_dz"]), rot_g2, -1.0),  # HOVER_2
+        (grasp_2, rot_g2, -1.0),  # DESCEND_2
+        (grasp_2, rot_g2, 1.0),  # GRASP_2
+        (eef_pos.at[2].set(table + _CLEAR + 0.08 + _KNOB_DZ), eef_rot, 1.0),  # LIFT_2
+        (eef_pos + (carry_2 - p2), rot_2_goal, 1.0),  # ABOVE_PIECE_1
+        (eef_pos + (hover_2 - p2), rot_2_goal, 1.0),  # ALIGN_2
+        (lower_2, rot_2_goal, 1.0),  # LOWER_2
+        (eef_pos, eef_rot, -1.0),  # RELEASE_2
+        (retreat_2, eef_rot, -1.0),  # RETREAT_2
+    ]
+    phase = jnp.clip(script.phase, 0, RETREAT_2)
+    pos_t = jnp.stack([t[0] for t in targets])[phase]
+    rot_t = jnp.stack([t[1] for t in targets])[phase]
+    grip = jnp.array([t[2] for t in targets])[phase]
+    slow = (phase == ALIGN_1) | (phase == ALIGN_2)
+    speed = jnp.where(slow, 0.3, p["speed"])
+    speed = jnp.where((phase == LOWER_1) | (phase == LOWER_2), 0.3, speed)
+    speed = jnp.where(script.pause > 0, 0.0, speed)
+    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
+    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
+
+    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
+    yaw_err_1 = jnp.abs(turn_1)
+    yaw_err_2 = jnp.abs(turn_2)
+    aligned_1 = (jnp.linalg.norm(hover_1 - p1) < 0.002) & (yaw_err_1 < 0.03)
+    hover_err_2 = jnp.linalg.norm(hover_2 - p2)
+    aligned_2 = (hover_err_2 < 0.0015) & (yaw_err_2 < 0.015)
+    # Per phase: HOVER_1 DESCEND_1 GRASP_1 LIFT_1 ABOVE_BASE ALIGN_1 LOWER_1 RELEASE_1 RETREAT_1
+    # HOVER_2 DESCEND_2 GRASP_2 LIFT_2 ABOVE_PIECE_1 ALIGN_2 LOWER_2 RELEASE_2 RETREAT_2.
+    tol_pos = jnp.array([0.01, 0.003, 0.0, 0.03, 0.01, 0.0, 0.0, 0.0, 0.02,
+                         0.01, 0.003, 0.0, 0.03, 0.01, 0.0, 0.0, 0.0, 0.0])  # fmt: skip
+    tol_rot = jnp.array([0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 1.0,
+                         0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 0.0])  # fmt: skip
+    timeout = jnp.array([50, 30, 8, 30, 60, 50, 30, 10, 25,
+                         50, 30, 8, 30, 60, 50, 50, 10, 10**6])  # fmt: skip
+    reached = (pos_err < tol_pos[phase]) & (rot_err < tol_rot[phase])
+    reached = jnp.where(phase == ALIGN_1, aligned_1, reached)
+    reached = jnp.where(phase == LOWER_1, p1[2] <= seat_1 + 0.002, reached)
+    reached = jnp.where(phase == ALIGN_2, aligned_2, reached)
+    reached = jnp.where(phase == LOWER_2, p2[2] <= rest_2 + 0.003, reached)
+    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.03  # pads clear of the piece
+    reached = jnp.where((phase == RELEASE_1) | (phase == RELEASE_2), opened, reached)
+    reached = jnp.where((phase == GRASP_1) | (phase == GRASP_2), False, reached)
+    script = scripted.advance(script, reached, timeout[phase], max_pause=3)
+    return action, script
