@@ -148,3 +148,38 @@ def test_stages_and_registry():
     np.testing.assert_allclose(masses, [8.78, 0.0590, 0.1408], rtol=2e-3)
     with pytest.raises(ValueError, match="no scripted demonstrator"):
         task.demonstrator()
+
+
+@pytest.mark.slow
+def test_scripted_demo_assembles_in_stage_order():
+    """Two D2 episodes of the scripted demonstrator (seen to succeed at steps ~330-390): each
+    stage's signal rises in order (piece_1 grasped, then inserted, piece_2 grasped, then the
+    task succeeds), with no blow-up."""
+    task = tasks.make(
+        "three_piece_assembly", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
+    )
+    env = task.make_env()
+    init_script, script_step = task.demonstrator()
+
+    def episode(rng):
+        rng_env, rng_script = jax.random.split(rng)
+        state, script = env.reset(rng_env), init_script(rng_script)
+
+        def body(carry, _):
+            state, script = carry
+            action, script = script_step(env, script, state)
+            state = env.step(state, action)
+            d = state.data
+            signals = jnp.stack([task.piece_1_grasped(d), task.first_piece_assembled(d),
+                                 task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
+            return (state, script), (signals, state.info["unstable"])
+
+        return jax.lax.scan(body, (state, script), None, length=task.horizon)[1]
+
+    keys = jax.random.split(jax.random.PRNGKey(4), 16)[:2]
+    signals, unstable = jax.device_get(jax.jit(jax.vmap(episode))(keys))
+    assert not unstable.any()
+    for sig in signals:  # (T, 4)
+        assert sig.any(axis=0).all(), f"stages reached: {sig.any(axis=0)}"
+        first = [int(np.argmax(sig[:, k])) for k in range(4)]
+        assert first == sorted(first), first

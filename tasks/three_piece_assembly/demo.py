@@ -43,6 +43,7 @@ _BASE_HALF_Z = 0.019  # base frame half-height: the table top is at base z - thi
 _P1_HALF_Z = 0.051  # piece_1 body frame above its plate's bottom (= ridge top below)
 _P2_HALF_Z = 0.08  # piece_2 body frame above its legs' bottom (= knob top below)
 _KNOB_DZ = 0.06  # knob centre above piece_2's frame
+_Q7_LIMIT = 2.8973  # Panda joint 7 range (rad)
 _CLEAR = 0.19  # carrying height of a piece's bottom above the table (piece_2 stands 0.16)
 
 
@@ -52,7 +53,7 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
     params = {
         "hover_dz": jax.random.uniform(keys[0], (), minval=0.04, maxval=0.08),
         "ridge_dy": jax.random.uniform(keys[1], (), minval=-0.004, maxval=0.004),
-        "grasp_depth": jax.random.uniform(keys[2], (), minval=0.016, maxval=0.024),
+        "grasp_depth": jax.random.uniform(keys[2], (), minval=0.022, maxval=0.028),
         "speed": jax.random.uniform(keys[3], (), minval=0.6, maxval=1.0),
         "carry_dz": jax.random.uniform(keys[4], (), minval=0.0, maxval=0.03),
         "knob_dz": jax.random.uniform(keys[5], (), minval=-0.004, maxval=0.004),
@@ -68,6 +69,18 @@ def _yaw(rot: jax.Array) -> jax.Array:
 def _nearest_turn(delta: jax.Array, period: float) -> jax.Array:
     """`delta` wrapped into [-period / 2, period / 2) (a symmetry of `period` radians)."""
     return delta - period * jnp.round(delta / period)
+
+
+def _wrist_turn(delta: jax.Array, period: float, q7: jax.Array) -> jax.Array:
+    """The smallest hand turn about the vertical equivalent to `delta` (mod `period`) that keeps
+    the wrist (joint 7, which turns the downward hand by -1 rad per rad of yaw) 0.4 rad inside its
+    +-2.9 rad limits; if none does, the one that leaves it most central. The predicted end
+    q7 - turn does not change while the hand turns, so the choice holds along the way."""
+    base = _nearest_turn(delta, period)
+    cands = base + period * jnp.arange(-2, 3)
+    cands = cands[jnp.argsort(jnp.abs(cands))]
+    ok = jnp.abs(q7 - cands) < _Q7_LIMIT - 0.4
+    return jnp.where(ok.any(), cands[jnp.argmax(ok)], cands[jnp.argmin(jnp.abs(q7 - cands))])
 
 
 def _rot_z(angle: jax.Array) -> jax.Array:
@@ -91,14 +104,15 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     eef_pos, eef_rot = scripted.eef_pose(env, state)
     table = base[2] - _BASE_HALF_Z
     hand_yaw = _yaw(eef_rot)
+    q7 = d.qpos[env.robot.arm_qpos[6]]
 
     # piece_1: pads across the ridge (along piece_1's x), the turn of at most 90 degrees.
-    g1_yaw = hand_yaw + _nearest_turn(_yaw(rot_1) - hand_yaw, jnp.pi)
+    g1_yaw = hand_yaw + _wrist_turn(_yaw(rot_1) - hand_yaw, jnp.pi, q7)
     rot_g1 = _top_down(g1_yaw)
     grasp_1 = p1 + rot_1 @ jnp.array([0.0, p["ridge_dy"], _P1_HALF_Z - p["grasp_depth"]])
 
     # Into the hole: the plate square to the base (a 90-degree symmetry), centred on it.
-    turn_1 = _nearest_turn(_yaw(rot_b) - _yaw(rot_1), jnp.pi / 2)
+    turn_1 = _wrist_turn(_yaw(rot_b) - _yaw(rot_1), jnp.pi / 2, q7)
     rot_1_goal = _rot_z(turn_1) @ eef_rot
     carry_1 = jnp.array([base[0], base[1], table + _CLEAR + p["carry_dz"] + _P1_HALF_Z])
     hover_1 = jnp.array([base[0], base[1], table + 2 * _BASE_HALF_Z + 0.015 + _P1_HALF_Z])
@@ -106,16 +120,18 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     seat_1 = table + _P1_HALF_Z + 0.004
     above_base = eef_pos + (carry_1 - p1)
     align_1 = eef_pos + (hover_1 - p1)
-    lower_1 = eef_pos + lateral_1 + jnp.array([0.0, 0.0, jnp.clip(seat_1 - p1[2], -0.015, 0.0)])
+    # Down only while centred over the hole (the plate has 6 mm of play).
+    down_1 = jnp.where(jnp.linalg.norm(lateral_1) < 0.003, jnp.clip(seat_1 - p1[2], -0.015, 0.0), 0)
+    lower_1 = eef_pos + lateral_1 + jnp.array([0.0, 0.0, down_1])
     retreat_1 = eef_pos.at[2].set(table + _CLEAR + 0.05)
 
     # piece_2: pads across the knob along piece_2's x or y (a 90-degree symmetry).
-    g2_yaw = hand_yaw + _nearest_turn(_yaw(rot_2) - hand_yaw, jnp.pi / 2)
+    g2_yaw = hand_yaw + _wrist_turn(_yaw(rot_2) - hand_yaw, jnp.pi / 2, q7)
     rot_g2 = _top_down(g2_yaw)
     grasp_2 = p2 + jnp.array([0.0, 0.0, _KNOB_DZ + p["knob_dz"]])
 
     # Onto piece_1: the slot (piece_2's y) along the ridge (piece_1's y), a 180-degree symmetry.
-    turn_2 = _nearest_turn(_yaw(rot_1) - _yaw(rot_2), jnp.pi)
+    turn_2 = _wrist_turn(_yaw(rot_1) - _yaw(rot_2), jnp.pi, q7)
     rot_2_goal = _rot_z(turn_2) @ eef_rot
     ridge_top = p1[2] + _P1_HALF_Z
     carry_2 = jnp.array([p1[0], p1[1], table + _CLEAR + p["carry_dz"] + _P2_HALF_Z])
@@ -151,7 +167,11 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     rot_t = jnp.stack([t[1] for t in targets])[phase]
     grip = jnp.array([t[2] for t in targets])[phase]
     slow = (phase == ALIGN_1) | (phase == ALIGN_2)
-    speed = jnp.where(slow, 0.3, p["speed"])
+    # piece_1 hangs from its ridge like a pendulum (its centre of mass 4 cm below the pads), so
+    # it is carried at most at 0.6 of the full speed, or it swings in the grasp.
+    carrying_1 = (phase == LIFT_1) | (phase == ABOVE_BASE)
+    speed = jnp.where(carrying_1, jnp.minimum(p["speed"], 0.6), p["speed"])
+    speed = jnp.where(slow, 0.3, speed)
     speed = jnp.where((phase == LOWER_1) | (phase == LOWER_2), 0.3, speed)
     speed = jnp.where(script.pause > 0, 0.0, speed)
     action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
