@@ -57,8 +57,9 @@ class Task(abc.ABC):
     name: str = ""
     scene: pathlib.Path
     objects: tuple[str, ...] = ()
-    # Free bodies that `placements()` samples, in its order; None means `objects`.
-    placed: tuple[str, ...] | None = None
+    # Free bodies that `placements()` samples, in its order; None means `objects`. An entry of
+    # None is a fixed obstacle: its placement only keeps the later ones clear of it.
+    placed: tuple[str | None, ...] | None = None
     horizon: int = 400
     cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
     variants: tuple[str, ...] = ("D0", "D1", "D2")
@@ -112,6 +113,8 @@ class Task(abc.ABC):
         """Write sampled object poses into `qpos` (the `Env.sample_objects` hook)."""
         placed = placement_lib.sample_placements(rng, self.placements())
         for i, body in enumerate(self.placed or self.objects):
+            if body is None:
+                continue
             adr = self.free_joint_qpos(body)
             qpos = qpos.at[adr : adr + 3].set(placed.pos[i])
             qpos = qpos.at[adr + 3 : adr + 7].set(placed.quat[i])

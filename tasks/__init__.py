@@ -5,6 +5,7 @@
 
 from rgen_jax.task import Task
 from tasks.coffee import Coffee
+from tasks.nut_assembly import NutAssembly
 from tasks.threading import Threading
 from tasks.three_piece_assembly import ThreePieceAssembly
 
@@ -12,6 +13,7 @@ REGISTRY: dict[str, type[Task]] = {
     Threading.name: Threading,
     Coffee.name: Coffee,
     ThreePieceAssembly.name: ThreePieceAssembly,
+    NutAssembly.name: NutAssembly,
 }
 
 

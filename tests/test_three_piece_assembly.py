@@ -146,8 +146,8 @@ def test_stages_and_registry():
     assert task.horizon == 500
     masses = [float(task.model.body(b).mass[0]) for b in task.objects]
     np.testing.assert_allclose(masses, [8.78, 0.0590, 0.1408], rtol=2e-3)
-    with pytest.raises(ValueError, match="no scripted demonstrator"):
-        task.demonstrator()
+    init_script, script_step = task.demonstrator()  # tasks/three_piece_assembly/demo.py
+    assert callable(init_script) and callable(script_step)
 
 
 @pytest.mark.slow

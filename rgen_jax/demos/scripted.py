@@ -107,3 +107,43 @@ def compose(
 ) -> tuple[jax.Array, jax.Array]:
     """World pose of frame b given a's world pose and b's pose in a."""
     return pos_a + rot_a @ pos_ab, rot_a @ rot_ab
+
+
+# -- Yaw helpers for top-down grasps ---------------------------------------------------------
+
+Q7_LIMIT = 2.8973  # Panda joint 7 range (rad)
+
+
+def yaw_of(rot: jax.Array) -> jax.Array:
+    """Yaw (rad) of a rotation matrix's x axis about world z."""
+    return jnp.arctan2(rot[1, 0], rot[0, 0])
+
+
+def nearest_turn(delta: jax.Array, period: float) -> jax.Array:
+    """`delta` wrapped into [-period / 2, period / 2) (a symmetry of `period` radians)."""
+    return delta - period * jnp.round(delta / period)
+
+
+def wrist_turn(delta: jax.Array, period: float, q7: jax.Array, margin: float = 0.4) -> jax.Array:
+    """The smallest turn of a downward hand about the vertical equivalent to `delta` (mod
+    `period`) that keeps the wrist (joint 7 at `q7`, which turns such a hand by -1 rad per rad of
+    yaw) `margin` inside its limits; if none does, the one that leaves it most central. The
+    predicted end q7 - turn does not change while the hand turns, so the choice holds along the
+    way."""
+    base = nearest_turn(delta, period)
+    cands = base + period * jnp.arange(-2, 3)
+    cands = cands[jnp.argsort(jnp.abs(cands))]
+    ok = jnp.abs(q7 - cands) < Q7_LIMIT - margin
+    return jnp.where(ok.any(), cands[jnp.argmax(ok)], cands[jnp.argmin(jnp.abs(q7 - cands))])
+
+
+def rot_z(angle: jax.Array) -> jax.Array:
+    """Rotation matrix about world z."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def top_down_yaw(yaw: jax.Array) -> jax.Array:
+    """grip_site rotation pointing down with the pads closing along the world direction `yaw`."""
+    return top_down_rotation(jnp.array([jnp.cos(yaw), jnp.sin(yaw), 0.0]))
+

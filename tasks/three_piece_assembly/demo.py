@@ -43,7 +43,6 @@ _BASE_HALF_Z = 0.019  # base frame half-height: the table top is at base z - thi
 _P1_HALF_Z = 0.051  # piece_1 body frame above its plate's bottom (= ridge top below)
 _P2_HALF_Z = 0.08  # piece_2 body frame above its legs' bottom (= knob top below)
 _KNOB_DZ = 0.06  # knob centre above piece_2's frame
-_Q7_LIMIT = 2.8973  # Panda joint 7 range (rad)
 _CLEAR = 0.19  # carrying height of a piece's bottom above the table (piece_2 stands 0.16)
 
 
@@ -62,37 +61,6 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
     return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[6])
 
 
-def _yaw(rot: jax.Array) -> jax.Array:
-    return jnp.arctan2(rot[1, 0], rot[0, 0])
-
-
-def _nearest_turn(delta: jax.Array, period: float) -> jax.Array:
-    """`delta` wrapped into [-period / 2, period / 2) (a symmetry of `period` radians)."""
-    return delta - period * jnp.round(delta / period)
-
-
-def _wrist_turn(delta: jax.Array, period: float, q7: jax.Array) -> jax.Array:
-    """The smallest hand turn about the vertical equivalent to `delta` (mod `period`) that keeps
-    the wrist (joint 7, which turns the downward hand by -1 rad per rad of yaw) 0.4 rad inside its
-    +-2.9 rad limits; if none does, the one that leaves it most central. The predicted end
-    q7 - turn does not change while the hand turns, so the choice holds along the way."""
-    base = _nearest_turn(delta, period)
-    cands = base + period * jnp.arange(-2, 3)
-    cands = cands[jnp.argsort(jnp.abs(cands))]
-    ok = jnp.abs(q7 - cands) < _Q7_LIMIT - 0.4
-    return jnp.where(ok.any(), cands[jnp.argmax(ok)], cands[jnp.argmin(jnp.abs(q7 - cands))])
-
-
-def _rot_z(angle: jax.Array) -> jax.Array:
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _top_down(yaw: jax.Array) -> jax.Array:
-    """grip_site rotation pointing down with the pads closing along the world direction `yaw`."""
-    return scripted.top_down_rotation(jnp.array([jnp.cos(yaw), jnp.sin(yaw), 0.0]))
-
-
 def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     """One control step of the demonstrator: (action (7,), next ScriptState)."""
     d = state.data
@@ -103,17 +71,17 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     )
     eef_pos, eef_rot = scripted.eef_pose(env, state)
     table = base[2] - _BASE_HALF_Z
-    hand_yaw = _yaw(eef_rot)
+    hand_yaw = scripted.yaw_of(eef_rot)
     q7 = d.qpos[env.robot.arm_qpos[6]]
 
     # piece_1: pads across the ridge (along piece_1's x), the turn of at most 90 degrees.
-    g1_yaw = hand_yaw + _wrist_turn(_yaw(rot_1) - hand_yaw, jnp.pi, q7)
-    rot_g1 = _top_down(g1_yaw)
+    g1_yaw = hand_yaw + scripted.wrist_turn(scripted.yaw_of(rot_1) - hand_yaw, jnp.pi, q7)
+    rot_g1 = scripted.top_down_yaw(g1_yaw)
     grasp_1 = p1 + rot_1 @ jnp.array([0.0, p["ridge_dy"], _P1_HALF_Z - p["grasp_depth"]])
 
     # Into the hole: the plate square to the base (a 90-degree symmetry), centred on it.
-    turn_1 = _wrist_turn(_yaw(rot_b) - _yaw(rot_1), jnp.pi / 2, q7)
-    rot_1_goal = _rot_z(turn_1) @ eef_rot
+    turn_1 = scripted.wrist_turn(scripted.yaw_of(rot_b) - scripted.yaw_of(rot_1), jnp.pi / 2, q7)
+    rot_1_goal = scripted.rot_z(turn_1) @ eef_rot
     carry_1 = jnp.array([base[0], base[1], table + _CLEAR + p["carry_dz"] + _P1_HALF_Z])
     hover_1 = jnp.array([base[0], base[1], table + 2 * _BASE_HALF_Z + 0.015 + _P1_HALF_Z])
     lateral_1 = (base - p1).at[2].set(0.0)
@@ -126,13 +94,13 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     retreat_1 = eef_pos.at[2].set(table + _CLEAR + 0.05)
 
     # piece_2: pads across the knob along piece_2's x or y (a 90-degree symmetry).
-    g2_yaw = hand_yaw + _wrist_turn(_yaw(rot_2) - hand_yaw, jnp.pi / 2, q7)
-    rot_g2 = _top_down(g2_yaw)
+    g2_yaw = hand_yaw + scripted.wrist_turn(scripted.yaw_of(rot_2) - hand_yaw, jnp.pi / 2, q7)
+    rot_g2 = scripted.top_down_yaw(g2_yaw)
     grasp_2 = p2 + jnp.array([0.0, 0.0, _KNOB_DZ + p["knob_dz"]])
 
     # Onto piece_1: the slot (piece_2's y) along the ridge (piece_1's y), a 180-degree symmetry.
-    turn_2 = _wrist_turn(_yaw(rot_1) - _yaw(rot_2), jnp.pi, q7)
-    rot_2_goal = _rot_z(turn_2) @ eef_rot
+    turn_2 = scripted.wrist_turn(scripted.yaw_of(rot_1) - scripted.yaw_of(rot_2), jnp.pi, q7)
+    rot_2_goal = scripted.rot_z(turn_2) @ eef_rot
     ridge_top = p1[2] + _P1_HALF_Z
     carry_2 = jnp.array([p1[0], p1[1], table + _CLEAR + p["carry_dz"] + _P2_HALF_Z])
     hover_2 = jnp.array([p1[0], p1[1], ridge_top + 0.02 + _P2_HALF_Z])
