@@ -146,4 +146,3 @@ def rot_z(angle: jax.Array) -> jax.Array:
 def top_down_yaw(yaw: jax.Array) -> jax.Array:
     """grip_site rotation pointing down with the pads closing along the world direction `yaw`."""
     return top_down_rotation(jnp.array([jnp.cos(yaw), jnp.sin(yaw), 0.0]))
-
