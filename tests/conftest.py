@@ -41,3 +41,25 @@ def jit_step(env):
 @pytest.fixture(scope="session")
 def jit_reset(env):
     return jax.jit(env.reset)
+
+
+def scripted_signals(task, signals, keys):
+    """Run the task's scripted demonstrator from resets for `keys` (B, 2) over its horizon, as
+    one `jit(vmap(scan))`; returns `signals(task, state)` per step (B, T, ...) and the unstable
+    flags (B, T). The task's env_config should have no cameras and terminate_on_success off."""
+    env = task.make_env()
+    init_script, script_step = task.demonstrator()
+
+    def episode(rng):
+        rng_env, rng_script = jax.random.split(rng)
+        state, script = env.reset(rng_env), init_script(rng_script)
+
+        def body(carry, _):
+            state, script = carry
+            action, script = script_step(env, script, state)
+            state = env.step(state, action)
+            return (state, script), (signals(task, state), state.info["unstable"])
+
+        return jax.lax.scan(body, (state, script), None, length=task.horizon)[1]
+
+    return jax.device_get(jax.jit(jax.vmap(episode))(keys))

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import scripted_signals
 from mujoco import mjx
 
 import tasks
@@ -115,26 +116,14 @@ def test_scripted_demo_places_both_nuts():
     task = tasks.make(
         "nut_assembly", "D0", env_config=EnvConfig(cameras=(), terminate_on_success=False)
     )
-    env = task.make_env()
-    init_script, script_step = task.demonstrator()
 
-    def episode(rng):
-        rng_env, rng_script = jax.random.split(rng)
-        state, script = env.reset(rng_env), init_script(rng_script)
-
-        def body(carry, _):
-            state, script = carry
-            action, script = script_step(env, script, state)
-            state = env.step(state, action)
-            d = state.data
-            signals = jnp.stack([task.nut_grasped(d, "square"), task.on_peg(d, "square"),
-                                 task.nut_grasped(d, "round"), state.info["success"]])  # fmt: skip
-            return (state, script), (signals, state.info["unstable"])
-
-        return jax.lax.scan(body, (state, script), None, length=task.horizon)[1]
+    def stage_signals(task, state):
+        d = state.data
+        return jnp.stack([task.nut_grasped(d, "square"), task.on_peg(d, "square"),
+                          task.nut_grasped(d, "round"), state.info["success"]])  # fmt: skip
 
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
-    signals, unstable = jax.device_get(jax.jit(jax.vmap(episode))(keys))
+    signals, unstable = scripted_signals(task, stage_signals, keys)
     assert not unstable.any()
     done = signals[:, :, 3].any(axis=1)
     assert done.sum() >= 3, f"stages reached per episode: {signals.any(axis=1).tolist()}"

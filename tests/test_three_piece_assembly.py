@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import scripted_signals
 from mujoco import mjx
 
 import tasks
@@ -158,26 +159,14 @@ def test_scripted_demo_assembles_in_stage_order():
     task = tasks.make(
         "three_piece_assembly", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
     )
-    env = task.make_env()
-    init_script, script_step = task.demonstrator()
 
-    def episode(rng):
-        rng_env, rng_script = jax.random.split(rng)
-        state, script = env.reset(rng_env), init_script(rng_script)
-
-        def body(carry, _):
-            state, script = carry
-            action, script = script_step(env, script, state)
-            state = env.step(state, action)
-            d = state.data
-            signals = jnp.stack([task.piece_1_grasped(d), task.first_piece_assembled(d),
-                                 task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
-            return (state, script), (signals, state.info["unstable"])
-
-        return jax.lax.scan(body, (state, script), None, length=task.horizon)[1]
+    def stage_signals(task, state):
+        d = state.data
+        return jnp.stack([task.piece_1_grasped(d), task.first_piece_assembled(d),
+                          task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
 
     keys = jax.random.split(jax.random.PRNGKey(4), 16)[:2]
-    signals, unstable = jax.device_get(jax.jit(jax.vmap(episode))(keys))
+    signals, unstable = scripted_signals(task, stage_signals, keys)
     assert not unstable.any()
     for sig in signals:  # (T, 4)
         assert sig.any(axis=0).all(), f"stages reached: {sig.any(axis=0)}"
