@@ -11,6 +11,7 @@ from conftest import scripted_signals
 from mujoco import mjx
 
 import tasks
+from rgen_jax.demos import collect
 from rgen_jax.sim import EnvConfig
 from tasks.nut_assembly import task as nut_lib
 
@@ -131,3 +132,15 @@ def test_scripted_demo_places_both_nuts():
         first = [int(np.argmax(sig[:, k])) for k in range(4)]
         assert sig.any(axis=0).all(), first
         assert first[0] < first[1] and first[0] < first[2] < first[3], first
+
+
+def test_datagen_info_records_the_fixed_pegs(task):
+    """Generation transforms the insert segments by the pegs' poses, so a dataset step records
+    them along with the nuts (as MimicGen's get_object_poses does)."""
+    env = task.make_env()
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    rec = collect.record_step(task, env, state, jnp.zeros(7))
+    poses = rec["datagen_info"]["object_poses"]
+    assert set(poses) == {"square_nut", "round_nut", "square_peg", "round_peg"}
+    np.testing.assert_allclose(poses["square_peg"][:3, 3], [0.23, 0.1, 0.83], atol=1e-6)
+    np.testing.assert_allclose(poses["round_nut"][:3, 3], state.data.xpos[task.nut_bodies["round"]])

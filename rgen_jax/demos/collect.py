@@ -28,10 +28,13 @@ def record_step(task, env, state, action) -> dict:
     eef = geometry.pose_matrix(
         d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
     )
-    objects = {
-        name: geometry.pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
-        for name, b in zip(env.object_names, env.object_bodies, strict=True)
-    }
+    bodies = dict(zip(env.object_names, (int(b) for b in env.object_bodies), strict=True))
+    # Stage reference objects that are no observed object (fixed pegs) are recorded too, as
+    # MimicGen's get_object_poses does: generation transforms segments by their poses.
+    for s in task.stages():
+        bodies.setdefault(s.reference_object, task.model.body(s.reference_object).id)
+    objects = {name: geometry.pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
+               for name, b in bodies.items()}  # fmt: skip
     signals = {
         s.name: (s.termination(d) if s.termination is not None else task.success(d))
         for s in task.stages()
