@@ -11,14 +11,7 @@ src=${1:?usage: speed_sweep.sh SRC_DIR OUT_DIR [BATCH]}
 out=${2:?usage: speed_sweep.sh SRC_DIR OUT_DIR [BATCH]}
 batch=${3:-4096}
 mkdir -p "$out"
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
-pids=()
-run() {  # log name, command...
-  local name=$1; shift
-  timeout "${STEP_TIMEOUT:-560}" "$@" --lock "$out/gpu.lock" --out "$out/results.jsonl" \
-    >"$out/$name.log" 2>&1 &
-  pids+=($!)
-}
+source "$(dirname "$0")/_jobs.sh"
 prof="python3 bench/step_profile.py --task threading --batch $batch"
 run p_default $prof
 run p_ls4 $prof --ls-iterations 4
@@ -27,6 +20,4 @@ run p_b1024 python3 bench/step_profile.py --task threading --batch 1024
 XLA_FLAGS=--xla_gpu_triton_gemm_any=true run p_triton $prof
 run gen_coffee_skill python3 bench/gen_rates.py --task coffee --mode skill \
   --source "$src/coffee_D0.hdf5" --batch 512 --batches 1
-status=0
-for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-exit $status
+wait_all

@@ -11,14 +11,7 @@ out=${1:?usage: step_profile_sweep.sh OUT_DIR [BATCH] [EPISODES]}
 batch=${2:-4096}
 episodes=${3:-256}
 mkdir -p "$out"
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
-pids=()
-run() {  # log name, command...
-  local name=$1; shift
-  timeout "${STEP_TIMEOUT:-560}" "$@" --lock "$out/gpu.lock" --out "$out/results.jsonl" \
-    >"$out/$name.log" 2>&1 &
-  pids+=($!)
-}
+source "$(dirname "$0")/_jobs.sh"
 run profile_default python3 bench/step_profile.py --batch "$batch"
 run profile_pyramidal python3 bench/step_profile.py --batch "$batch" --cone pyramidal
 run profile_cg python3 bench/step_profile.py --batch "$batch" --solver cg
@@ -26,6 +19,4 @@ for task in threading coffee; do
   run "demo_${task}_pyramidal" python3 bench/demo_success.py --task "$task" --variant D2 \
     --episodes "$episodes" --cone pyramidal --tag pyramidal
 done
-status=0
-for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-exit $status
+wait_all
