@@ -98,11 +98,12 @@ def evaluate(
     stage_names = [s.name for s in policy.stages]
     jobs = make_jobs(variants, seeds, episodes)
     flags = {v: hsp_lib.VARIANTS[v] for v in variants}
+    seed_keys = {seed: np.asarray(episode_keys(seed, 0, episodes)) for seed in seeds}
     outs, traces, wall = [], {}, 0.0
     for start in range(0, len(jobs), batch):
         chunk = jobs[start : start + batch]
         padded = chunk + [chunk[-1]] * (batch - len(chunk))  # rerun; its results are dropped
-        keys = jnp.stack([episode_keys(seed, i, 1)[0] for _, seed, i in padded])
+        keys = jnp.asarray(np.stack([seed_keys[seed][i] for _, seed, i in padded]))
         md = hsp_lib.Mode(*(
             jnp.asarray([flags[v].get(f, False) for v, _, _ in padded], bool)
             for f in ("priv_pose", "replan", "learned_term")
