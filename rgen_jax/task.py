@@ -7,6 +7,7 @@ environment (`mjx.Data`), so it runs inside `jit` and `vmap`.
 
 import abc
 import dataclasses
+import importlib
 import pathlib
 from collections.abc import Callable
 
@@ -130,8 +131,23 @@ class Task(abc.ABC):
 
     def demonstrator(self) -> tuple[Callable, Callable]:
         """The scripted source demonstrator: `(init(rng) -> script, step(env, script, state) ->
-        (action, script))`, both pure functions of one environment."""
-        raise ValueError(f"task '{self.name}' has no scripted demonstrator yet")
+        (action, script))`, both pure functions of one environment.
+
+        It lives beside the task's module as `demo.py` (e.g. `tasks/coffee/demo.py`), with
+        `init_script(rng)` and `script_step(task, env, script, state)`."""
+        package = type(self).__module__.rpartition(".")[0]
+        missing = ValueError(f"task '{self.name}' has no scripted demonstrator yet")
+        if not package:
+            raise missing
+        try:
+            demo = importlib.import_module(f"{package}.demo")
+        except ModuleNotFoundError as err:
+            if err.name != f"{package}.demo":
+                raise
+            raise missing from None
+        return demo.init_script, lambda env, script, state: demo.script_step(
+            self, env, script, state
+        )
 
     def grasped(self, d: mjx.Data, obj_geoms) -> jax.Array:
         """robosuite `_check_grasp` of the Panda's two pads on `obj_geoms`."""

@@ -144,3 +144,14 @@ def test_datagen_info_records_the_fixed_pegs(task):
     assert set(poses) == {"square_nut", "round_nut", "square_peg", "round_peg"}
     np.testing.assert_allclose(poses["square_peg"][:3, 3], [0.23, 0.1, 0.83], atol=1e-6)
     np.testing.assert_allclose(poses["round_nut"][:3, 3], state.data.xpos[task.nut_bodies["round"]])
+
+
+def test_demonstrator_is_found_beside_the_task_or_reported_missing(task):
+    init_script, _ = task.demonstrator()
+    assert init_script.__module__ == "tasks.nut_assembly.demo"
+
+    class NoDemo(nut_lib.NutAssembly):  # defined here, with no demo.py beside it
+        name = "no_demo"
+
+    with pytest.raises(ValueError, match="'no_demo' has no scripted demonstrator"):
+        NoDemo("D0", env_config=EnvConfig(cameras=())).demonstrator()

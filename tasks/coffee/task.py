@@ -95,13 +95,6 @@ class Coffee(Task):
     def pod_grasped(self, d: mjx.Data) -> jax.Array:
         return self.grasped(d, self._pod_geoms)
 
-    def demonstrator(self):
-        from tasks.coffee import demo  # noqa: PLC0415 (demo reads this task's attributes)
-
-        return demo.init_script, lambda env, script, state: demo.script_step(
-            self, env, script, state
-        )
-
     def stages(self) -> tuple[Stage, ...]:
         return (
             Stage("grasp_pod", "coffee_pod", self.pod_grasped, offset=(5, 10), approach=0.08),

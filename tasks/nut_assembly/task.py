@@ -76,13 +76,6 @@ class NutAssembly(Task):
     def success(self, d: mjx.Data) -> jax.Array:
         return self.on_peg(d, "square") & self.on_peg(d, "round")
 
-    def demonstrator(self):
-        from tasks.nut_assembly import demo  # noqa: PLC0415 (demo reads this task)
-
-        return demo.init_script, lambda env, script, state: demo.script_step(
-            self, env, script, state
-        )
-
     def stages(self) -> tuple[Stage, ...]:
         return (
             Stage("grasp_square_nut", "square_nut", lambda d: self.nut_grasped(d, "square"),

@@ -69,13 +69,6 @@ class Threading(Task):
     def needle_grasped(self, d: mjx.Data) -> jax.Array:
         return self.grasped(d, self._needle_geoms)
 
-    def demonstrator(self):
-        from tasks.threading import demo  # noqa: PLC0415 (demo imports this module's names)
-
-        return demo.init_script, lambda env, script, state: demo.script_step(
-            self, env, script, state
-        )
-
     def stages(self) -> tuple[Stage, ...]:
         return (
             Stage("grasp_needle", "needle_obj", self.needle_grasped, offset=(5, 10), approach=0.08),

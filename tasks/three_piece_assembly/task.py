@@ -84,13 +84,6 @@ class ThreePieceAssembly(Task):
         height = jnp.abs(p2[2] - (b[2] + PIECE_2_HEIGHT)) < Z_TOLERANCE
         return self.first_piece_assembled(d) & over & height & ~self.piece_2_grasped(d)
 
-    def demonstrator(self):
-        from tasks.three_piece_assembly import demo  # noqa: PLC0415 (demo reads this task)
-
-        return demo.init_script, lambda env, script, state: demo.script_step(
-            self, env, script, state
-        )
-
     def stages(self) -> tuple[Stage, ...]:
         return (
             Stage("grasp_1", "piece_1", self.piece_1_grasped, offset=(5, 10), approach=0.08),
