@@ -12,8 +12,8 @@ Every environment is in its own stage and phase:
       predicate (the main results) or the learned classifier (an option); then the next stage;
   done (2): all stages ended; the arm holds.
 One control step for the whole batch (`step`) runs the predictions per environment (vmap), then
-the planner for the batch only when some environment needs a plan (one `lax.cond` around a
-vmapped plan), then one mixed-mode environment step. The variant (HSP-Priv, HSP, HSP + Replan,
+the planner for just the environments that need a plan (gathered into chunks of `plan_chunk`,
+none when no environment does), then one mixed-mode environment step. The variant (HSP-Priv, HSP, HSP + Replan,
 learned termination) is a traced `Mode`, so one compiled rollout evaluates every variant.
 Learned models are per stage: K copies of a model with the same architecture, their states
 stacked on a leading axis; every stage's model is applied and the current stage's output kept
@@ -43,6 +43,9 @@ class HSPConfig:
     term_threshold: learned termination fires above this probability.
     selection: source selection of the privileged teacher ("random" or "nearest").
     nearest_k: the k of "nearest".
+    plan_chunk: environments planned per vmapped planner call. A step plans only the
+      environments that need it, `plan_chunk` at a time, so a step where a few of many
+      environments start a stage or replan pays for a chunk, not the batch (0: the whole batch).
     planner: IK / RRT / time-parameterisation settings (as in skill-mode generation).
     """
 
@@ -51,6 +54,7 @@ class HSPConfig:
     term_threshold: float = 0.5
     selection: str = "random"
     nearest_k: int = 3
+    plan_chunk: int = 128
     planner: planner_lib.PlannerConfig = planner_lib.PlannerConfig()
 
 
@@ -287,32 +291,45 @@ class HSP:
     # -- Batch ------------------------------------------------------------------------------
 
     def _plan_batch(self, h: HSPState, s: env_lib.State) -> HSPState:
-        """Plan for the environments that need it (the planner runs only if any does)."""
+        """Plan for the environments that need it, `plan_chunk` at a time: the environments
+        needing a plan are gathered to the front and planned in as many chunks as they fill
+        (none when no environment needs one), and the results scattered back."""
+        n = h.need_plan.shape[0]
+        chunk = min(self.config.plan_chunk or n, n)
         keys = jax.vmap(lambda r: jax.random.fold_in(r, 1))(h.rng)
         attached = jax.vmap(lambda k, g: planner_lib.held_object(self.ref_bodies, k, g))(
             h.stage, h.grip
         )
-
-        def run(_):
-            return jax.vmap(self.planner.plan)(keys, s.data.qpos, h.target, attached)
-
-        shapes = jax.eval_shape(run, None)
-
-        def skip(_):
-            return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
-
-        plan = jax.lax.cond(jnp.any(h.need_plan), run, skip, None)
         need = h.need_plan
+        count = jnp.sum(need)
+        # Needing environments first (stable), padded to whole chunks with an out-of-range index.
+        order = jnp.argsort(~need, stable=True)
+        order = jnp.concatenate([order, jnp.full((-n) % chunk, n, order.dtype)])
 
-        def pick(new, old):
-            return jnp.where(need.reshape(need.shape + (1,) * (new.ndim - 1)), new, old)
+        def body(i, acc):
+            slot = i * chunk + jnp.arange(chunk)
+            idx = jax.lax.dynamic_slice(order, (i * chunk,), (chunk,))
+            idx = jnp.where(slot < count, idx, n)  # n: dropped on scatter
+            take = jnp.minimum(idx, n - 1)
+            plan = jax.vmap(self.planner.plan)(
+                keys[take], s.data.qpos[take], h.target[take], attached[take]
+            )
+            targets, needed, ok = acc
+            return (
+                targets.at[idx].set(plan.targets, mode="drop"),
+                needed.at[idx].set(plan.needed, mode="drop"),
+                ok.at[idx].set(plan.ok, mode="drop"),
+            )
 
+        targets, needed, ok = jax.lax.fori_loop(
+            0, (count + chunk - 1) // chunk, body, (h.targets, h.needed, jnp.ones(n, bool))
+        )
         return h.replace(
-            targets=pick(plan.targets, h.targets),
-            needed=pick(plan.needed, h.needed),
+            targets=targets,
+            needed=needed,
             t=jnp.where(need, 0, h.t),
             plans=h.plans + need.astype(jnp.int32),
-            plan_failures=h.plan_failures + (need & ~plan.ok).astype(jnp.int32),
+            plan_failures=h.plan_failures + (need & ~ok).astype(jnp.int32),
             need_plan=jnp.zeros_like(need),
         )
 

@@ -51,7 +51,8 @@ class PipelineConfig:
     variants: HSP variants evaluated.
     eval_episodes, eval_seeds: evaluation size (episodes per variant and seed).
     eval_batch: environments per jitted evaluation batch, pooled over variants and seeds.
-    horizon: evaluation horizon (control steps).
+    horizon: evaluation horizon in control steps (0: the task's, e.g. 400 for Threading and
+      Coffee, 500 for Nut Assembly).
     videos: rollout GIFs written per variant.
     seed: seed of every step.
     """
@@ -72,7 +73,7 @@ class PipelineConfig:
     eval_episodes: int = 500
     eval_seeds: tuple[int, ...] = (0, 1, 2)
     eval_batch: int = 1500
-    horizon: int = 400
+    horizon: int = 0
     videos: int = 2
     seed: int = 0
 
@@ -127,9 +128,11 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
     bad = [v for v in cfg.variants if v not in hsp_lib.VARIANTS]
     if bad:
         raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
-    for key in ("n_source", "num_generate", "gen_batch", "bc_steps", "eval_episodes", "horizon"):
+    for key in ("n_source", "num_generate", "gen_batch", "bc_steps", "eval_episodes"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1")
+    if cfg.horizon < 0:
+        raise ValueError("horizon must be >= 0 (0: the task's horizon)")
     return cfg
 
 
@@ -321,7 +324,7 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
         return None
     variants = list(variants or cfg.variants)
     policy, models = load_policy(run, task)
-    horizon = cfg.horizon
+    horizon = cfg.horizon or task.horizon
     episodes = episodes or cfg.eval_episodes
     mesh = parallel.make_mesh(devices)
     seeds = list(seeds or cfg.eval_seeds)

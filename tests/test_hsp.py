@@ -1,5 +1,7 @@
 """The hybrid policy's state machine: predictions, replanning threshold, phase transitions."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,6 +13,7 @@ from rgen_jax import geometry
 from rgen_jax import hsp as hsp_lib
 from rgen_jax import networks as nets
 from rgen_jax.datagen import source as src_lib
+from rgen_jax.planning import planner as planner_lib
 from rgen_jax.sim.env import EnvConfig
 
 CFG = nets.NetConfig(cameras=(), lowdim=("robot0_eef_pos",), hidden=(8,))
@@ -165,3 +168,58 @@ def test_variants_per_environment_match_each_variant_alone(setup):
         alone = advance(models, md, stepped, states)
         for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone), strict=True):
             np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b)[i])
+
+
+def test_chunked_planning_plans_exactly_the_environments_that_need_it(setup):
+    """Plans are computed `plan_chunk` environments at a time for just the environments that
+    need one; the result must equal planning the whole batch, and the others stay untouched."""
+    _, policy, _, state = setup
+    steps = policy.config.planner.steps
+    def stand_in(rng, qpos, T_target, attached):
+        # Depends on every input, so a gather or scatter mix-up changes the result.
+        base = T_target[0, 3] + qpos[0] + attached + jax.random.uniform(rng)
+        return planner_lib.ConnectPlan(
+            targets=jnp.full((steps, 7), base),
+            needed=jnp.asarray(base * 100, jnp.int32),
+            ok=base > 0.5,
+            ik_ok=jnp.ones((), bool),
+            rrt_ok=jnp.ones((), bool),
+            start_free=jnp.ones((), bool),
+            goal_free=jnp.ones((), bool),
+            q_goal=jnp.zeros(7),
+        )
+
+    n = 5
+    hs = [
+        policy.init(jax.random.PRNGKey(i), state).replace(
+            target=geometry.pose_matrix(jnp.array([0.1 * i, 0, 0]), jnp.eye(3)),
+            need_plan=jnp.asarray(i in (0, 2, 4)),
+            t=jnp.asarray(7),
+            needed=jnp.asarray(-1),
+        )
+        for i in range(n)
+    ]
+    h = jax.tree.map(lambda *x: jnp.stack(x), *hs)
+    states = jax.tree.map(lambda x: jnp.stack([x] * n), state)
+    out = {}
+    saved = policy.planner.plan, policy.config
+    try:
+        policy.planner.plan = stand_in
+        for chunk in (0, 2):
+            policy.config = dataclasses.replace(saved[1], plan_chunk=chunk)
+            out[chunk] = jax.jit(policy._plan_batch)(h, states)
+    finally:
+        policy.planner.plan, policy.config = saved
+    whole, chunked = out[0], out[2]
+    need = np.asarray(h.need_plan)
+    for name in ("targets", "needed", "t", "plans", "plan_failures", "need_plan"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name), name)
+    np.testing.assert_array_equal(np.asarray(chunked.needed)[~need], -1)
+    np.testing.assert_array_equal(np.asarray(chunked.t), np.where(need, 0, 7))
+    assert np.asarray(chunked.plans).tolist() == need.astype(int).tolist()
+    assert not np.asarray(chunked.need_plan).any()
+    # Each planned environment got the plan of its own inputs (nothing is held at a reset).
+    for i in np.flatnonzero(need):
+        key = jax.random.fold_in(h.rng[i], 1)
+        expect = stand_in(key, states.data.qpos[i], h.target[i], -1)
+        np.testing.assert_allclose(chunked.targets[i], expect.targets, rtol=1e-6)

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Table 1 on one GPU: per task, the whole pipeline (train.py: source demos -> skill-mode
+# generation -> behaviour cloning, then evaluate.py over the HSP variants), every task as its own
+# job beside the others. Runs longer than a device call, so start it detached and poll:
+#
+#   setsid bash bench/table1.sh LOG_DIR EPISODES TASK[:KEY=VALUE,...] ... &
+#   # LOG_DIR/<task>.log per task; LOG_DIR/done once every job has ended
+#
+# Each task's KEY=VALUE pairs are --set overrides for train.py (obs=state, bc_steps=5000 are
+# always set: privileged-state observations, the measured schedule). Runs land in runs/<task>;
+# a rerun skips the steps whose artifacts exist. LOG_DIR/summary.jsonl gets one line per task:
+# generation statistics, per-step wall times and the evaluation table.
+set -uo pipefail
+log=${1:?usage: table1.sh LOG_DIR EPISODES TASK[:K=V,...] ...}
+episodes=${2:?usage: table1.sh LOG_DIR EPISODES TASK[:K=V,...] ...}
+shift 2
+mkdir -p "$log"
+rm -f "$log/done"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+pids=()
+for spec in "$@"; do
+  task=${spec%%:*}
+  sets=(--set obs=state --set bc_steps=5000)
+  if [[ $spec == *:* ]]; then
+    IFS=, read -ra kv <<<"${spec#*:}"
+    for item in "${kv[@]}"; do sets+=(--set "$item"); done
+  fi
+  (
+    t0=$SECONDS
+    python3 train.py --task "$task" --steps source,generate,train "${sets[@]}" &&
+      t1=$SECONDS &&
+      python3 evaluate.py --run "runs/$task" --episodes "$episodes" --seeds 1 \
+        --out "runs/$task/eval_${episodes}x1"
+    rc=$?
+    echo "[table1] $task rc=$rc train_s=$((${t1:-$SECONDS} - t0)) total_s=$((SECONDS - t0))"
+    python3 bench/table1_summary.py "runs/$task" "runs/$task/eval_${episodes}x1" \
+      --log "$log/$task.log" \
+      >>"$log/summary.jsonl" || true
+    exit $rc
+  ) >"$log/$task.log" 2>&1 &
+  pids+=($!)
+done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+echo "$status" >"$log/done"
+exit $status

@@ -1,0 +1,41 @@
+"""One JSON line for a Table 1 run (bench/table1.sh): generation statistics, the final
+validation metrics of every behaviour-cloned model, the evaluation table and its metadata.
+
+python bench/table1_summary.py RUN_DIR EVAL_DIR [--log LOG] >> summary.jsonl
+"""
+
+import argparse
+import json
+import pathlib
+import re
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run")
+    p.add_argument("eval")
+    p.add_argument("--log", help="the job's log: per-model training times are read from it")
+    args = p.parse_args(argv)
+    run, ev = pathlib.Path(args.run), pathlib.Path(args.eval)
+    row = {"bench": "table1", "run": str(run)}
+    row["config"] = json.loads((run / "config.json").read_text())
+    stats = run / "generated.stats.json"
+    if stats.exists():
+        row["generate"] = json.loads(stats.read_text())
+    hist = run / "models" / "history.json"
+    if hist.exists():
+        row["bc_final"] = {
+            name: {k: v[-1] if isinstance(v, list) and v else v for k, v in h.items()}
+            for name, h in json.loads(hist.read_text()).items()
+        }
+    if args.log and pathlib.Path(args.log).exists():
+        times = re.findall(r"\[train\] (\S+): ([\d.]+) s$", pathlib.Path(args.log).read_text(), re.M)
+        row["bc_wall_s"] = {name: float(t) for name, t in times}
+    res = ev / "results.json"
+    if res.exists():
+        row.update(json.loads(res.read_text()))
+    print(json.dumps(row))
+
+
+if __name__ == "__main__":
+    main()
