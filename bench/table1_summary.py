@@ -29,7 +29,8 @@ def main(argv=None):
             for name, h in json.loads(hist.read_text()).items()
         }
     if args.log and pathlib.Path(args.log).exists():
-        times = re.findall(r"\[train\] (\S+): ([\d.]+) s$", pathlib.Path(args.log).read_text(), re.M)
+        text = pathlib.Path(args.log).read_text()
+        times = re.findall(r"\[train\] (\S+): ([\d.]+) s$", text, re.M)
         row["bc_wall_s"] = {name: float(t) for name, t in times}
     res = ev / "results.json"
     if res.exists():

@@ -13,8 +13,9 @@ Every environment is in its own stage and phase:
   done (2): all stages ended; the arm holds.
 One control step for the whole batch (`step`) runs the predictions per environment (vmap), then
 the planner for just the environments that need a plan (gathered into chunks of `plan_chunk`,
-none when no environment does), then one mixed-mode environment step. The variant (HSP-Priv, HSP, HSP + Replan,
-learned termination) is a traced `Mode`, so one compiled rollout evaluates every variant.
+none when no environment does), then one mixed-mode environment step. The variant (HSP-Priv,
+HSP, HSP + Replan, learned termination) is a traced `Mode`, so one compiled rollout evaluates
+every variant.
 Learned models are per stage: K copies of a model with the same architecture, their states
 stacked on a leading axis; every stage's model is applied and the current stage's output kept
 (weights stay shared across the batch).

@@ -175,6 +175,7 @@ def test_chunked_planning_plans_exactly_the_environments_that_need_it(setup):
     need one; the result must equal planning the whole batch, and the others stay untouched."""
     _, policy, _, state = setup
     steps = policy.config.planner.steps
+
     def stand_in(rng, qpos, T_target, attached):
         # Depends on every input, so a gather or scatter mix-up changes the result.
         base = T_target[0, 3] + qpos[0] + attached + jax.random.uniform(rng)
