@@ -7,7 +7,8 @@
 #   # LOG_DIR/<task>.log per task; LOG_DIR/done once every job has ended
 #
 # Each task's KEY=VALUE pairs are --set overrides for train.py (obs=state, bc_steps=5000 are
-# always set: privileged-state observations, the measured schedule). Runs land in runs/<task>;
+# always set: privileged-state observations, the measured schedule); source=PATH passes
+# --source PATH (existing source demos instead of the scripted collection). Runs land in runs/<task>;
 # a rerun skips the steps whose artifacts exist. LOG_DIR/summary.jsonl gets one line per task:
 # generation statistics, per-step wall times and the evaluation table.
 set -uo pipefail
@@ -23,7 +24,9 @@ for spec in "$@"; do
   sets=(--set obs=state --set bc_steps=5000)
   if [[ $spec == *:* ]]; then
     IFS=, read -ra kv <<<"${spec#*:}"
-    for item in "${kv[@]}"; do sets+=(--set "$item"); done
+    for item in "${kv[@]}"; do
+      if [[ $item == source=* ]]; then sets+=(--source "${item#source=}"); else sets+=(--set "$item"); fi
+    done
   fi
   (
     t0=$SECONDS
