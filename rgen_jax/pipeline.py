@@ -95,6 +95,7 @@ PRESETS = {
         eval_episodes=2,
         eval_seeds=(0,),
         eval_batch=6,
+        horizon=300,  # generated Threading D0 demos take about 270 steps
         videos=1,
     ),
 }

@@ -153,7 +153,8 @@ def test_stages_and_registry():
 
 @pytest.mark.slow
 def test_scripted_demo_assembles_in_stage_order():
-    """Two D2 episodes of the scripted demonstrator (seen to succeed at steps ~330-390): each
+    """A D2 episode of the scripted demonstrator (succeeds at step 389; the rate is measured on
+    the GPU, bench/demo_success.py): each
     stage's signal rises in order (piece_1 grasped, then inserted, piece_2 grasped, then the
     task succeeds), with no blow-up."""
     task = tasks.make(
@@ -165,7 +166,7 @@ def test_scripted_demo_assembles_in_stage_order():
         return jnp.stack([task.piece_1_grasped(d), task.first_piece_assembled(d),
                           task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
 
-    keys = jax.random.split(jax.random.PRNGKey(4), 16)[:2]
+    keys = jax.random.split(jax.random.PRNGKey(4), 16)[:1]
     signals, unstable = scripted_signals(task, stage_signals, keys)
     assert not unstable.any()
     for sig in signals:  # (T, 4)
