@@ -84,7 +84,7 @@ def test_samplers_stay_in_range_and_keep_clear(variant):
         assert np.all((pos[:, 0] >= x_range[0] - 1e-6) & (pos[:, 0] <= x_range[1] + 1e-6))
         y_range = nut_lib._NUT_Y[kind]
         assert np.all((pos[:, 1] >= y_range[0] - 1e-6) & (pos[:, 1] <= y_range[1] + 1e-6))
-        np.testing.assert_allclose(pos[:, 2], nut_lib.TABLE_Z + 0.02 + 0.05, atol=1e-6)
+        np.testing.assert_allclose(pos[:, 2], nut_lib.TABLE_Z + nut_lib.NUT_HALF_HEIGHT, atol=1e-6)
         for peg in nut_lib.PEGS.values():  # never spawned on a peg
             assert np.all(np.linalg.norm(pos[:, :2] - np.asarray(peg), axis=-1) > 0.11)
         xy[kind] = pos[:, :2]
@@ -122,11 +122,16 @@ def test_scripted_demo_places_both_nuts():
     def stage_signals(task, state):
         d = state.data
         return jnp.stack([task.nut_grasped(d, "square"), task.on_peg(d, "square"),
-                          task.nut_grasped(d, "round"), state.info["success"]])  # fmt: skip
+                          task.nut_grasped(d, "round"), state.info["success"],
+                          d.xpos[task.nut_bodies["square"], 2]])  # fmt: skip
 
     keys = jax.random.split(jax.random.PRNGKey(0), 4)[jnp.array([0, 2])]
     signals, unstable = scripted_signals(task, stage_signals, keys)
     assert not unstable.any()
+    # The nuts start at rest (no drop after the reset): the first stage's planner sees the pose
+    # the hand will find.
+    nut_z, signals = signals[:, :, 4], signals[:, :, :4] > 0.5
+    np.testing.assert_allclose(nut_z[:, :10], nut_lib.TABLE_Z + nut_lib.NUT_HALF_HEIGHT, atol=2e-3)
     done = signals[:, :, 3].any(axis=1)
     assert done.all(), f"stages reached per episode: {signals.any(axis=1).tolist()}"
     for sig in signals:

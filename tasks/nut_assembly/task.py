@@ -9,6 +9,13 @@ are also kept clear of the pegs (the wider x-range reaches them): each peg is a 
 the placement rejection, so a nut's centre stays more than its horizontal radius (0.11 m) from a
 peg's axis (its handle reaches 0.085 m, plus the peg's 0.02).
 
+Nuts start at rest on the table. robosuite places them by a `bottom_site` at z = -0.05 (the
+real bottom is at -0.01) plus z_offset 0.02, so they fall about 6 cm after every reset; a nut
+still in the air at a stage's start gives the planner and the privileged teacher a pose that is
+6 cm off by the time the hand arrives (skill-mode generation missed every square-nut grasp that
+way). Here the placement uses the real bottom and no z_offset: same x, y and yaw distribution,
+no drop.
+
 The scripted demonstrator is `tasks/nut_assembly/demo.py`.
 """
 
@@ -30,6 +37,7 @@ _NUT_Y = {"square": (0.11, 0.225), "round": (-0.225, -0.11)}
 _NUT_X = {"D0": (-0.115, -0.11), "D2": (-0.15, 0.15)}
 ON_PEG_XY = 0.03  # robosuite on_peg: |dx|, |dy| below this
 ON_PEG_Z = 0.05  # and the nut below table + this
+NUT_HALF_HEIGHT = 0.01  # nut boxes are 2 cm thick; the centre rests this far above the table
 REACH_CLEAR = math.atanh(0.4) / 10  # 1 - tanh(10 d) < 0.6  <=>  d > 0.0424 m (hand away)
 
 
@@ -55,8 +63,8 @@ class NutAssembly(Task):
             for x, y in PEGS.values()
         )  # fmt: skip
         nuts = tuple(
-            Placement(_NUT_X[self.variant], _NUT_Y[k], (0.0, 2 * math.pi), z_offset=0.02,
-                      bottom_offset=-0.05, horizontal_radius=0.11,
+            Placement(_NUT_X[self.variant], _NUT_Y[k], (0.0, 2 * math.pi), z_offset=0.0,
+                      bottom_offset=-NUT_HALF_HEIGHT, horizontal_radius=0.11,
                       reference=(0.0, 0.0, TABLE_Z))
             for k in PEGS
         )  # fmt: skip
