@@ -5,6 +5,7 @@
 
 from rgen_jax.task import Task
 from tasks.coffee import Coffee
+from tasks.coffee_preparation import CoffeePreparation
 from tasks.nut_assembly import NutAssembly
 from tasks.threading import Threading
 from tasks.three_piece_assembly import ThreePieceAssembly
@@ -14,6 +15,7 @@ REGISTRY: dict[str, type[Task]] = {
     Coffee.name: Coffee,
     ThreePieceAssembly.name: ThreePieceAssembly,
     NutAssembly.name: NutAssembly,
+    CoffeePreparation.name: CoffeePreparation,
 }
 
 

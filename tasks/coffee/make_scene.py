@@ -18,23 +18,35 @@ N_RIM = 8  # spheres of the pod rim
 R_RIM, RIM_SPHERE, RIM_Z = 0.0218, 0.0025, 0.0214  # outer reach 0.0243 (robosuite's rim)
 
 
-def scene(pad_pair: str = PAD_PAIR) -> str:
+def holder_staves(indent: str = "        ") -> list[str]:
+    """The pod holder's box staves (children of `coffee_machine_pod_holder_root`)."""
     staves = []
     for i in range(N_STAVES):
         a = 2 * math.pi * i / N_STAVES
         r = R_IN + T
         staves.append(
-            f'        <geom class="machine" name="coffee_machine_pod_holder_stave_{i}" type="box" '
+            f'{indent}<geom class="machine" name="coffee_machine_pod_holder_stave_{i}" type="box" '
             f'size="{T} {HALF_TAN:.5f} 0.028" pos="{r * math.cos(a):.5f} {r * math.sin(a):.5f} 0" '
             f'euler="0 0 {a:.5f}" material="holder"/>'
         )
+    return staves
+
+
+def pod_rim(indent: str = "      ") -> list[str]:
+    """The pod's rim spheres (children of `coffee_pod`)."""
     rim = []
     for i in range(N_RIM):
         a = 2 * math.pi * (i + 0.5) / N_RIM
         rim.append(
-            f'      <geom class="pod" name="coffee_pod_rim_{i}" type="sphere" size="{RIM_SPHERE}" '
+            f'{indent}<geom class="pod" name="coffee_pod_rim_{i}" type="sphere" '
+            f'size="{RIM_SPHERE}" '
             f'pos="{R_RIM * math.cos(a):.5f} {R_RIM * math.sin(a):.5f} {RIM_Z}"/>'
         )
+    return rim
+
+
+def pod_pairs(pad_pair: str = PAD_PAIR) -> list[str]:
+    """Contact pairs of the pod with the holder, the lid and the gripper's pads."""
     pairs = []
     for i in range(N_RIM):
         for j in range(N_STAVES):
@@ -48,14 +60,22 @@ def scene(pad_pair: str = PAD_PAIR) -> str:
     for g in ["coffee_pod_body"] + [f"coffee_pod_rim_{i}" for i in range(0, N_RIM, 2)]:
         for f in ["finger1_pad_collision", "finger2_pad_collision"]:
             pairs.append(f'    <pair geom1="{g}" geom2="{f}" {pad_pair}/>')
+    return pairs
+
+
+def fill(template: str, pad_pair: str = PAD_PAIR, **more: list[str]) -> str:
+    """`template` with the machine's and pod's generated parts (and `more`: NAME -> lines for
+    @NAME@) filled in."""
+    parts = {"STAVES": holder_staves(), "RIM": pod_rim(), "PAIRS": pod_pairs(pad_pair), **more}
+    out = template.replace("@N_STAVES@", str(N_STAVES)).replace("@N_RIM@", str(N_RIM))
+    for name, lines in parts.items():
+        out = out.replace(f"@{name}@", "\n".join(lines))
+    return out
+
+
+def scene(pad_pair: str = PAD_PAIR) -> str:
     template = (pathlib.Path(__file__).parent / "scene.xml.in").read_text()
-    return (
-        template.replace("@N_STAVES@", str(N_STAVES))
-        .replace("@N_RIM@", str(N_RIM))
-        .replace("@STAVES@", "\n".join(staves))
-        .replace("@RIM@", "\n".join(rim))
-        .replace("@PAIRS@", "\n".join(pairs))
-    )
+    return fill(template, pad_pair)
 
 
 if __name__ == "__main__":

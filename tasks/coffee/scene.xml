@@ -25,6 +25,7 @@
   <custom>
     <numeric name="max_contact_points" data="40"/>
   </custom>
+  <!-- defaults -->
   <default>
     <default class="machine">
       <geom contype="0" conaffinity="0" density="1000" friction="0.95 0.3 0.1"
@@ -35,6 +36,8 @@
             solimp="0.998 0.998 0.001" material="pod"/>
     </default>
   </default>
+  <!-- /defaults -->
+  <!-- assets -->
   <asset>
     <material name="machine" rgba="0.18 0.18 0.2 1"/>
     <material name="holder" rgba="0.55 0.55 0.6 1"/>
@@ -42,7 +45,9 @@
     <material name="pod" rgba="0.85 0.55 0.15 1"/>
     <material name="cup" rgba="0.92 0.92 0.88 1"/>
   </asset>
+  <!-- /assets -->
   <worldbody>
+    <!-- machine -->
     <body name="coffee_machine_root" pos="0 0.15 0.9105">
       <freejoint name="coffee_machine_joint"/>
       <geom class="machine" name="coffee_machine_body" type="box" size="0.0865 0.1005 0.1"
@@ -82,6 +87,8 @@
               size="0.0295 0.044 0.0095" density="300" material="lid"/>
       </body>
     </body>
+    <!-- /machine -->
+    <!-- pod -->
     <body name="coffee_pod" pos="-0.1 -0.2 0.8231">
       <freejoint name="coffee_pod_joint"/>
       <geom class="pod" name="coffee_pod_body" type="box" size="0.0145 0.0145 0.023103"/>
@@ -98,6 +105,7 @@
       <geom class="pod" name="coffee_pod_rim_6" type="sphere" size="0.0025" pos="0.00834 -0.02014 0.0214"/>
       <geom class="pod" name="coffee_pod_rim_7" type="sphere" size="0.0025" pos="0.02014 -0.00834 0.0214"/>
     </body>
+    <!-- /pod -->
   </worldbody>
   <contact>
     <exclude body1="coffee_machine_root" body2="coffee_machine_lid_main"/>
@@ -269,6 +277,7 @@
     <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
     <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
     <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <!-- machine pairs -->
     <pair geom1="coffee_machine_lid_main" geom2="finger1_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger2_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger1_pad_collision"/>
@@ -276,6 +285,7 @@
     <pair geom1="coffee_machine_lid_main" geom2="hand_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_4"/>
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_12"/>
+    <!-- /machine pairs -->
     <pair geom1="finger1_pad_collision" geom2="table_collision"/>
     <pair geom1="finger2_pad_collision" geom2="table_collision"/>
   </contact>

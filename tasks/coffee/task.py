@@ -30,6 +30,15 @@ LID_OPEN = 2 * _PI / 3  # hinge qpos at every reset
 LID_CLOSED_BELOW = math.radians(15.0)  # robosuite's code uses 15 degrees (its comment says 5)
 
 
+def pod_in_holder(pod: jax.Array, holder: jax.Array, lid: jax.Array) -> jax.Array:
+    """robosuite pod_check from the pod's, holder's and lid's body positions: centred in the
+    holder, not below its bottom, under the lid (Coffee and Coffee Preparation)."""
+    centred = jnp.linalg.norm(pod[:2] - holder[:2]) <= HOLDER_OUTER_RADIUS - POD_RADIUS
+    above_bottom = pod[2] - POD_HALF_HEIGHT >= holder[2] - HOLDER_HALF_HEIGHT
+    under_lid = pod[2] + POD_HALF_HEIGHT <= lid[2] - LID_HALF_HEIGHT
+    return centred & above_bottom & under_lid
+
+
 class Coffee(Task):
     name = "coffee"
     scene = pathlib.Path(__file__).parent / "scene.xml"
@@ -82,12 +91,7 @@ class Coffee(Task):
         return self.hinge_angle(d) < LID_CLOSED_BELOW
 
     def pod_seated(self, d: mjx.Data) -> jax.Array:
-        """robosuite pod_check: centred in the holder, not below its bottom, under the lid."""
-        p, h, lid = d.xpos[self.pod_body], d.xpos[self.holder_body], d.xpos[self.lid_body]
-        centred = jnp.linalg.norm(p[:2] - h[:2]) <= HOLDER_OUTER_RADIUS - POD_RADIUS
-        above_bottom = p[2] - POD_HALF_HEIGHT >= h[2] - HOLDER_HALF_HEIGHT
-        under_lid = p[2] + POD_HALF_HEIGHT <= lid[2] - LID_HALF_HEIGHT
-        return centred & above_bottom & under_lid
+        return pod_in_holder(d.xpos[self.pod_body], d.xpos[self.holder_body], d.xpos[self.lid_body])
 
     def success(self, d: mjx.Data) -> jax.Array:
         return self.lid_closed(d) & self.pod_seated(d)
