@@ -1,0 +1,166 @@
+"""Coffee Preparation: success and stage checks on constructed states, reset samplers, the
+drawer and the resting scene (C MuJoCo), stages and registry."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import tasks
+from rgen_jax import geometry
+from rgen_jax.sim import EnvConfig
+from tasks.coffee import task as coffee_task
+from tasks.coffee_preparation import task as prep
+
+_PLATE = np.array([0.0, 0.1005, -0.1005])  # drip-plate top centre in the machine frame
+_MUG_CENTRE = np.array([0.0, -0.0225])  # mug body centre in the mug frame
+
+
+@pytest.fixture(scope="module")
+def task():
+    return tasks.make("coffee_preparation", "D2", env_config=EnvConfig(cameras=()))
+
+
+def _quat(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+
+
+def test_success_and_stage_checks_on_constructed_states(task):
+    """Success = lid closed, pod seated, mug upright on the drip plate; the stage predicates
+    (mug placed with the lid opened past 2.08 rad, drawer past -0.19 m) on either side."""
+    env = task.make_env()
+    machine, mug, pod = (task.free_joint_qpos(b) for b in ("coffee_machine_root", "mug",
+                                                          "coffee_pod"))  # fmt: skip
+    qpos0 = np.array(task.model.qpos0)
+    yaw = 0.3
+    m_pos = np.array([-0.2, -0.27, 0.9105])
+    qpos0[machine : machine + 7] = [*m_pos, *_quat([0, 0, 1], yaw)]
+    c, s = math.cos(yaw), math.sin(yaw)
+    R_m = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    plate = m_pos + R_m @ _PLATE
+    mug_yaw = 1.0
+    cm, sm = math.cos(mug_yaw), math.sin(mug_yaw)
+    centre = np.array([[cm, -sm], [sm, cm]]) @ _MUG_CENTRE
+    on_plate = np.array([plate[0] - centre[0], plate[1] - centre[1], plate[2] - prep.MUG_BOTTOM])
+
+    def mug_pose(lift=-2e-4, tilt=0.0):  # resting: 0.2 mm into the plate
+        q = _quat([0, 0, 1], mug_yaw)
+        if tilt:
+            q = np.asarray(geometry.quat_mul(jnp.asarray(_quat([1, 0, 0], tilt)), jnp.asarray(q)))
+        return np.concatenate([on_plate + [0, 0, lift], q])
+
+    @jax.jit
+    @jax.vmap
+    def check(hinge, drawer, mug_q, pod_offset):
+        qpos = jnp.asarray(qpos0, jnp.float32).at[task.hinge_qpos].set(hinge)
+        qpos = qpos.at[task.drawer_qpos].set(drawer).at[mug : mug + 7].set(mug_q)
+        d = mjx.kinematics(env.mjx_model, env._data0.replace(qpos=qpos))
+        qpos = qpos.at[pod : pod + 3].set(d.xpos[task.holder_body] + pod_offset)
+        d = mjx.forward(env.mjx_model, env._data0.replace(qpos=qpos))  # contacts for the mug
+        return jnp.stack([task.success(d), task.lid_closed(d), task.pod_seated(d),
+                          task.mug_placed(d), task.mug_placed_lid_open(d),
+                          task.drawer_open(d)])  # fmt: skip
+
+    seated = [0, 0, -0.016 + coffee_task.POD_HALF_HEIGHT]
+    away = [0.2, 0.0, 0.0]
+    cases = {  # hinge, drawer, mug, pod offset -> success, lid, pod, mug, stage 2, drawer
+        "everything done": (0.0, -0.25, mug_pose(), seated, [1, 1, 1, 1, 0, 1]),
+        "drawer closed again: still success": (0.0, 0.0, mug_pose(), seated, [1, 1, 1, 1, 0, 0]),
+        "mug tilted 4 deg": (0.0, 0.0, mug_pose(tilt=math.radians(4)), seated, [0, 1, 1, 0, 0, 0]),
+        "mug 1 cm above the plate": (0.0, 0.0, mug_pose(lift=0.01), seated, [0, 1, 1, 0, 0, 0]),
+        "pod not in the holder": (0.0, 0.0, mug_pose(), away, [0, 1, 0, 1, 0, 0]),
+        "lid open at 2.1 rad": (2.1, -0.18, mug_pose(), seated, [0, 0, 1, 1, 1, 0]),
+        "lid at 2.0 rad": (2.0, -0.2, mug_pose(), seated, [0, 0, 1, 1, 0, 1]),
+    }
+    got = jax.device_get(check(
+        jnp.array([c[0] for c in cases.values()], jnp.float32),
+        jnp.array([c[1] for c in cases.values()], jnp.float32),
+        jnp.array(np.stack([c[2] for c in cases.values()]), jnp.float32),
+        jnp.array([c[3] for c in cases.values()], jnp.float32),
+    ))  # fmt: skip
+    for (name, case), row in zip(cases.items(), got, strict=True):
+        assert row.astype(int).tolist() == case[4], name
+
+
+@pytest.mark.parametrize("variant", ["D0", "D1", "D2"])
+def test_samplers_stay_in_range_pod_in_drawer_lid_and_drawer_closed(variant):
+    task = tasks.make("coffee_preparation", variant, env_config=EnvConfig(cameras=()))
+    sample = jax.jit(jax.vmap(task.sample_objects, in_axes=(0, None)))
+    qpos = np.asarray(sample(jax.random.split(jax.random.PRNGKey(0), 256), task.model.qpos0))
+    ranges = prep.RANGES[variant]
+    pos = {}
+    for body, key in (("coffee_machine_root", "machine"), ("mug", "mug")):
+        adr = task.free_joint_qpos(body)
+        p, q = qpos[:, adr : adr + 3], qpos[:, adr + 3 : adr + 7]
+        (xlo, xhi), (ylo, yhi), (alo, ahi) = ranges[key]
+        assert np.all((p[:, 0] >= xlo - 1e-6) & (p[:, 0] <= xhi + 1e-6)), body
+        assert np.all((p[:, 1] >= ylo - 1e-6) & (p[:, 1] <= yhi + 1e-6)), body
+        yaw = np.mod(2 * np.arctan2(q[:, 3], q[:, 0]) - alo, 2 * np.pi) + alo
+        assert np.all((yaw >= alo - 1e-5) & (yaw <= max(ahi, alo) + 1e-5)), body
+        pos[key] = p
+    # Neither overlaps the other or the fixed drawer (robosuite's horizontal-radius rejection).
+    drawer = np.array(prep.DRAWER_POSE[:2])
+    assert np.all(np.linalg.norm(pos["machine"][:, :2] - drawer, axis=-1)
+                  > prep.DRAWER_RADIUS + prep.MACHINE_RADIUS)  # fmt: skip
+    assert np.all(np.linalg.norm(pos["mug"][:, :2] - pos["machine"][:, :2], axis=-1)
+                  > prep.MUG_RADIUS + prep.MACHINE_RADIUS)  # fmt: skip
+    # The pod lies on the drawer's bottom inside its range (the drawer is turned by pi).
+    adr = task.free_joint_qpos("coffee_pod")
+    pod = qpos[:, adr : adr + 3]
+    rel = np.array(prep.DRAWER_BOTTOM_CENTRE) - pod[:, :2]
+    (xlo, xhi), (ylo, yhi) = prep._POD_XY
+    assert np.all((rel[:, 0] >= xlo - 1e-6) & (rel[:, 0] <= xhi + 1e-6))
+    assert np.all((rel[:, 1] >= ylo - 1e-6) & (rel[:, 1] <= yhi + 1e-6))
+    np.testing.assert_allclose(pod[:, 2], prep.POD_Z, atol=1e-6)
+    assert np.all(qpos[:, task.hinge_qpos] == 0.0) and np.all(qpos[:, task.drawer_qpos] == 0.0)
+    if variant == "D2":  # widened: reaches beyond D1 on both sides
+        d1 = prep.RANGES["D1"]["mug"][0]
+        assert pos["mug"][:, 0].min() < d1[0] and pos["mug"][:, 0].max() > d1[1]
+
+
+def test_scene_rests_and_the_drawer_carries_the_pod():
+    """C MuJoCo (the same pairs as MJX): from a reset the pod, mug and machine stay put; pulled
+    by its front the drawer opens past the stage's -0.19 m and the pod rides along in it."""
+    task = tasks.make("coffee_preparation", "D1", env_config=EnvConfig(cameras=()))
+    m = task.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(jax.jit(task.sample_objects)(jax.random.PRNGKey(3), m.qpos0))
+    mujoco.mj_forward(m, d)
+    bodies = ("coffee_pod", "mug", "coffee_machine_root")
+    start = {b: d.body(b).xpos.copy() for b in bodies}
+    arm = d.qpos[:7].copy()
+
+    def run(steps, pull=0.0):
+        for _ in range(steps):
+            d.qpos[:7], d.qvel[:7] = arm, 0.0  # the arm held where it was reset
+            d.xfrc_applied[m.body("drawer_link").id, 1] = pull  # world +y: opens
+            mujoco.mj_step(m, d)
+
+    run(250)  # 0.5 s
+    for b in bodies:
+        assert np.linalg.norm(d.body(b).xpos - start[b]) < 2e-3, b
+    assert abs(d.qpos[task.drawer_qpos]) < 1e-3 and d.qpos[task.hinge_qpos] < 0.01
+    pod = d.body("coffee_pod").xpos.copy()
+    run(500, pull=30.0)
+    opened = -d.qpos[task.drawer_qpos]
+    assert opened > -prep.DRAWER_OPENED
+    np.testing.assert_allclose(d.body("coffee_pod").xpos - pod, [0, opened, 0], atol=5e-3)
+
+
+def test_stages_horizon_registry_and_no_demonstrator_yet(task):
+    stages = task.stages()
+    assert [s.name for s in stages] == ["grasp_mug", "place_mug_open_lid", "open_drawer",
+                                        "grasp_pod", "insert_close"]  # fmt: skip
+    refs = ["mug", "coffee_machine_root", "drawer", "coffee_pod", "coffee_machine_root"]
+    assert [s.reference_object for s in stages] == refs
+    assert stages[-1].termination is None and all(s.termination for s in stages[:-1])
+    for s in stages:
+        task.model.body(s.reference_object)  # every reference is a body (datagen_info records it)
+    assert task.horizon == 800 and "coffee_preparation" in tasks.REGISTRY
+    with pytest.raises(ValueError, match="no scripted demonstrator"):
+        task.demonstrator()
