@@ -181,13 +181,16 @@ class HSP:
     def teacher_pose(self, rng: jax.Array, data, k: jax.Array) -> tuple[jax.Array, jax.Array]:
         """I^Priv: (source index, initiation pose) of stage k carried to the object's pose."""
         cfg = self.config
+        k = jnp.minimum(k, self.n_stages - 1)
+        prev = jnp.where(k > 0, self.ref_bodies[jnp.maximum(k - 1, 0)], -1)
         s, seg = src_lib.transformed_segment(
             rng,
             self.sources,
-            jnp.minimum(k, self.n_stages - 1),
+            k,
             self._T_ref(data, k),
             cfg.selection,
             cfg.nearest_k,
+            src_lib.held_in_hand(data, self.env.robot.eef_site, prev),
         )
         return s, seg[0]
 

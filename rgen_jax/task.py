@@ -36,6 +36,10 @@ class Stage:
       approach: skill mode (SkillMimicGen): the skill takes over from the motion planner at the
         first step of the stage where grip_site is within this distance (m) of the reference
         object's frame origin; None: the stage's whole segment is the skill.
+      carried: an insert whose segment skill mode and the privileged teacher carry by the held
+        object (the previous stage's reference object, in the hand): the held object follows
+        the source's path relative to the reference object, whatever the grasp
+        (`datagen.source`). MimicGen mode ignores it.
     """
 
     name: str
@@ -43,6 +47,7 @@ class Stage:
     termination: Callable[[mjx.Data], jax.Array] | None
     offset: tuple[int, int] = (5, 10)
     approach: float | None = None
+    carried: bool = False
 
 
 class Task(abc.ABC):

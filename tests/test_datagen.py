@@ -52,6 +52,39 @@ def test_transform_follows_the_object_by_hand():
     )
 
 
+def test_carried_stage_moves_the_held_object_along_the_source_path():
+    """An insert carried by its held object: whatever the new grasp, the held object's poses
+    along the new segment equal the source's held-object poses carried to the new reference
+    pose (by hand: a 1 cm shorter, 10-degree turned grasp shifts the hand, not the object)."""
+    # Source: stage 1 (carried) holds an object 5 cm along the grip's x.
+    T_eef = np.stack([_pose([0.1, 0.0, 0.9 - 0.01 * i], 0.0) for i in range(3)])
+    held_src = _pose([0.05, 0.0, 0.0], 0.0)
+    f32 = jnp.float32
+    sources = src_lib.SourceSegments(
+        T_world_eef=jnp.asarray(np.stack([T_eef, T_eef])[None], f32),
+        gripper=jnp.ones((1, 2, 3)),
+        length=jnp.full((1, 2), 3, jnp.int32),
+        T_world_obj=jnp.asarray(np.stack([np.eye(4), _pose([0.2, 0.0, 0.8], 0.0)])[None], f32),
+        start=jnp.zeros((1, 2), jnp.int32),
+        T_eef_held=jnp.asarray(np.stack([np.eye(4), held_src])[None], f32),
+        carried=jnp.array([False, True]),
+    )
+    T_ref_new = _pose([0.0, 0.3, 0.8], math.pi / 2)
+    held_new = _pose([0.04, 0.0, 0.0], math.radians(10))
+    rng = jax.random.PRNGKey(0)
+    _, seg = src_lib.transformed_segment(rng, sources, 1, jnp.asarray(T_ref_new, f32),
+                                         T_eef_held=jnp.asarray(held_new, f32))  # fmt: skip
+    _, plain = src_lib.transformed_segment(rng, sources, 1, jnp.asarray(T_ref_new, f32))
+    want = np.asarray(plain) @ held_src  # the source's held object, carried with the reference
+    np.testing.assert_allclose(np.asarray(seg) @ held_new, want, atol=1e-5)
+    # The hand moves to make up for the other grasp: 1 cm less reach, turned by -10 degrees.
+    assert not np.allclose(np.asarray(seg), np.asarray(plain), atol=1e-3)
+    # A stage that is not carried ignores the held pose.
+    _, s0 = src_lib.transformed_segment(rng, sources, 0, jnp.eye(4, dtype=f32),
+                                        T_eef_held=jnp.asarray(held_new, f32))  # fmt: skip
+    np.testing.assert_allclose(np.asarray(s0), T_eef, atol=1e-6)
+
+
 def test_stage_bounds_use_the_first_rise_plus_offset():
     sig = np.zeros(30)
     sig[8:12] = 1

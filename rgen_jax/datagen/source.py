@@ -8,6 +8,17 @@ pose of the stage's reference object at the segment's first step. For a new scen
 carried along with the object:
 
     T_world_eef_new = T_world_obj_new @ inv(T_world_obj_src) @ T_world_eef_src.
+
+A stage marked `carried` (an insert: the previous stage's object travels in the hand) can
+instead be carried so that the held object, not the hand, follows the source's path relative to
+the reference object, whatever the grasp: with T_eef_held the held object's pose in the grip
+frame at the segment's start (source) and now (new scene),
+
+    T_world_eef_new = T_world_obj_new @ inv(T_world_obj_src) @ T_world_eef_src
+                      @ T_eef_held_src @ inv(T_eef_held_new).
+
+MimicGen does not do this (its replay is the first formula); skill-mode generation and the
+privileged teacher do, for the stages that ask for it.
 """
 
 import jax
@@ -28,6 +39,9 @@ class SourceSegments:
       length: (S, K) int32 number of valid steps of each segment (>= 1).
       T_world_obj: (S, K, 4, 4) pose of the stage's reference object at the segment's start.
       start: (S, K) int32 index of the segment's first step in its source demo.
+      T_eef_held: (S, K, 4, 4) pose of the held object (the previous stage's reference object)
+        in the grip_site frame at the segment's start (identity where the stage is not carried).
+      carried: (K,) bool the stage is carried by its held object (`Stage.carried`).
     """
 
     T_world_eef: jax.Array
@@ -35,6 +49,8 @@ class SourceSegments:
     length: jax.Array
     T_world_obj: jax.Array
     start: jax.Array
+    T_eef_held: jax.Array | None = None
+    carried: jax.Array | None = None
 
 
 def stage_bounds(
@@ -120,14 +136,20 @@ def build_sources(
         grip = np.sign(np.asarray(demo["actions"])[:, -1])
         per_stage = []
         eef_pos = np.asarray(info["eef_pose"])[:, :3, 3]
-        for s, (lo, hi) in zip(stages, bounds, strict=True):
+        for k, (s, (lo, hi)) in enumerate(zip(stages, bounds, strict=True)):
             obj = np.asarray(info["object_poses"][s.reference_object])
             a = lo
             if skill_only and s.approach is not None:
                 near = np.linalg.norm(eef_pos[lo:hi] - obj[lo:hi, :3, 3], axis=-1) < s.approach
                 if near.any():
                     a = lo + int(np.argmax(near))
-            per_stage.append((targets[a:hi], grip[a:hi], obj[a], a))
+            held = np.eye(4)
+            if getattr(s, "carried", False):
+                if k == 0:
+                    raise ValueError(f"stage {s.name!r} is carried but holds nothing (stage 0)")
+                T_held = np.asarray(info["object_poses"][stages[k - 1].reference_object])[a]
+                held = np.asarray(pose_inv(jnp.asarray(info["eef_pose"][a]))) @ T_held
+            per_stage.append((targets[a:hi], grip[a:hi], obj[a], a, held))
         segs.append(per_stage)
     n_src, n_stage = len(segs), len(stages)
     max_len = max(len(seg[0]) for per in segs for seg in per)
@@ -135,13 +157,14 @@ def build_sources(
     grip = np.zeros((n_src, n_stage, max_len))
     length = np.zeros((n_src, n_stage), np.int32)
     obj = np.zeros((n_src, n_stage, 4, 4))
+    held = np.zeros((n_src, n_stage, 4, 4))
     start = np.zeros((n_src, n_stage), np.int32)
     for i, per in enumerate(segs):
-        for k, (t, g, o, a) in enumerate(per):
+        for k, (t, g, o, a, h) in enumerate(per):
             n = len(t)
             eef[i, k, :n], grip[i, k, :n], length[i, k] = t, g, n
             eef[i, k, n:], grip[i, k, n:] = t[-1], g[-1]  # pad by holding the last target
-            obj[i, k], start[i, k] = o, a
+            obj[i, k], start[i, k], held[i, k] = o, a, h
     f32 = jnp.float32
     return SourceSegments(
         T_world_eef=jnp.asarray(eef, f32),
@@ -149,6 +172,8 @@ def build_sources(
         length=jnp.asarray(length),
         T_world_obj=jnp.asarray(obj, f32),
         start=jnp.asarray(start),
+        T_eef_held=jnp.asarray(held, f32),
+        carried=jnp.asarray([bool(getattr(s, "carried", False)) for s in stages]),
     )
 
 
@@ -217,13 +242,27 @@ def transformed_segment(
     T_world_obj: jax.Array,
     selection: str = "random",
     nearest_k: int = 3,
+    T_eef_held: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Pick a source for stage `k` and carry its segment to the reference object's pose.
 
     Returns the source index and its (L, 4, 4) eef targets in the new scene; the first is the
     stage's initiation pose (the privileged teacher I^Priv of the paper, HSP-Class of
-    SkillMimicGen, when `sources` hold skill segments).
+    SkillMimicGen, when `sources` hold skill segments). With `T_eef_held` (4, 4), the held
+    object's pose in the grip frame now, a carried stage follows its held object instead (see
+    the module docstring); other stages ignore it.
     """
     s = select_source(rng, sources.T_world_obj[:, k], T_world_obj, selection, nearest_k)
     seg = transform_to_object(sources.T_world_eef[s, k], sources.T_world_obj[s, k], T_world_obj)
+    if T_eef_held is not None and sources.carried is not None:
+        regrip = sources.T_eef_held[s, k] @ pose_inv(T_eef_held)
+        seg = jnp.where(sources.carried[k], seg @ regrip, seg)
     return s, seg
+
+
+def held_in_hand(d, eef_site: int, held_body: jax.Array) -> jax.Array:
+    """(4, 4) pose of body `held_body` in the grip_site frame of MJX data `d` (identity for -1)."""
+    T_eef = geometry.pose_matrix(d.site_xpos[eef_site], d.site_xmat[eef_site].reshape(3, 3))
+    b = jnp.maximum(held_body, 0)
+    T_held = geometry.pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
+    return jnp.where(held_body >= 0, pose_inv(T_eef) @ T_held, jnp.eye(4))
