@@ -16,10 +16,10 @@ still in the air at a stage's start gives the planner and the privileged teacher
 way). Here the placement uses the real bottom and no z_offset: same x, y and yaw distribution,
 no drop.
 
-The insert stages are `carried` (rgen_jax/task.py `Stage`): skill mode and the privileged
-teacher move the held nut, not the hand, along the source's path relative to the peg, since a
-nut hangs from its handle 5.4 cm off its hole and 5 degrees of grasp yaw move the hole 4.7 mm
-against 6.75 mm of clearance.
+The insert stages are not `carried` (rgen_jax/task.py `Stage`): the held nut pivots in the pads
+during a planned connect (seen hanging 45-90 degrees below the handle on the CPU), so a grasp
+measured at the stage's start does not stay, and carrying the segment by it made the insert's
+IK fail more often (2 of 4 attempts against 0 of 4) without more inserts succeeding (1 of 4).
 
 The scripted demonstrator is `tasks/nut_assembly/demo.py`.
 """
@@ -94,8 +94,8 @@ class NutAssembly(Task):
             Stage("grasp_square_nut", "square_nut", lambda d: self.nut_grasped(d, "square"),
                   offset=(10, 20), approach=0.1),
             Stage("insert_square_nut", "square_peg", lambda d: self.on_peg(d, "square"),
-                  offset=(10, 20), approach=0.2, carried=True),
+                  offset=(10, 20), approach=0.2),
             Stage("grasp_round_nut", "round_nut", lambda d: self.nut_grasped(d, "round"),
                   offset=(10, 20), approach=0.1),
-            Stage("insert_round_nut", "round_peg", None, approach=0.2, carried=True),
+            Stage("insert_round_nut", "round_peg", None, approach=0.2),
         )  # fmt: skip
