@@ -182,7 +182,6 @@ class HSP:
         """I^Priv: (source index, initiation pose) of stage k carried to the object's pose."""
         cfg = self.config
         k = jnp.minimum(k, self.n_stages - 1)
-        prev = jnp.where(k > 0, self.ref_bodies[jnp.maximum(k - 1, 0)], -1)
         s, seg = src_lib.transformed_segment(
             rng,
             self.sources,
@@ -190,7 +189,7 @@ class HSP:
             self._T_ref(data, k),
             cfg.selection,
             cfg.nearest_k,
-            src_lib.held_in_hand(data, self.env.robot.eef_site, prev),
+            src_lib.held_in_hand(self.sources, data, self.env.robot.eef_site, self.ref_bodies, k),
         )
         return s, seg[0]
 

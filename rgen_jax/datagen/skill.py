@@ -104,8 +104,7 @@ class SkillGen:
         rng_sel, rng_plan = jax.random.split(rng)
         d = state.data
         T_obj = geometry.pose_matrix(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
-        prev = jnp.where(k > 0, ref[jnp.maximum(k - 1, 0)], -1)
-        held = src_lib.held_in_hand(d, self.env.robot.eef_site, prev)
+        held = src_lib.held_in_hand(self.sources, d, self.env.robot.eef_site, ref, k)
         s, seg = src_lib.transformed_segment(
             rng_sel, self.sources, k, T_obj, cfg.selection, cfg.nearest_k, held
         )

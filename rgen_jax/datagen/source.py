@@ -144,7 +144,7 @@ def build_sources(
                 if near.any():
                     a = lo + int(np.argmax(near))
             held = np.eye(4)
-            if getattr(s, "carried", False):
+            if s.carried:
                 if k == 0:
                     raise ValueError(f"stage {s.name!r} is carried but holds nothing (stage 0)")
                 T_held = np.asarray(info["object_poses"][stages[k - 1].reference_object])[a]
@@ -173,7 +173,7 @@ def build_sources(
         T_world_obj=jnp.asarray(obj, f32),
         start=jnp.asarray(start),
         T_eef_held=jnp.asarray(held, f32),
-        carried=jnp.asarray([bool(getattr(s, "carried", False)) for s in stages]),
+        carried=jnp.asarray([s.carried for s in stages]),
     )
 
 
@@ -260,9 +260,15 @@ def transformed_segment(
     return s, seg
 
 
-def held_in_hand(d, eef_site: int, held_body: jax.Array) -> jax.Array:
-    """(4, 4) pose of body `held_body` in the grip_site frame of MJX data `d` (identity for -1)."""
+def held_in_hand(
+    sources: SourceSegments, d, eef_site: int, ref_bodies: jax.Array, k: jax.Array
+) -> jax.Array | None:
+    """`transformed_segment`'s T_eef_held for stage `k` of MJX data `d`: the pose of the previous
+    stage's reference object in the grip_site frame (identity at stage 0); None when no stage of
+    `sources` is carried (nothing to compute)."""
+    if sources.carried is None or not np.any(np.asarray(sources.carried)):
+        return None
+    b = ref_bodies[jnp.maximum(k - 1, 0)]
     T_eef = geometry.pose_matrix(d.site_xpos[eef_site], d.site_xmat[eef_site].reshape(3, 3))
-    b = jnp.maximum(held_body, 0)
     T_held = geometry.pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
-    return jnp.where(held_body >= 0, pose_inv(T_eef) @ T_held, jnp.eye(4))
+    return jnp.where(k > 0, pose_inv(T_eef) @ T_held, jnp.eye(4))
