@@ -2,7 +2,11 @@
 # on the card (each script's timed section holds $out/gpu.lock). Source it after setting `out`.
 #   run NAME CMD...   start CMD in the background, logging to $out/NAME.log
 #   wait_all          wait for every job; returns 1 if any failed
+# Jobs share the card, so none preallocates; without preallocation JAX's allocator stops at 75 % of
+# the card unless a fraction is set (a Threading skill-mode batch of 2304 ran out there on an H100).
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}
+export XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-$XLA_PYTHON_CLIENT_MEM_FRACTION}
 pids=()
 run() {
   local name=$1; shift

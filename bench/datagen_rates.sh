@@ -13,7 +13,11 @@ out=${2:?usage: datagen_rates.sh SRC_DIR OUT_DIR [BATCH] [BATCHES]}
 batch=${3:-512}
 batches=${4:-1}
 mkdir -p "$out"
+# Jobs share the card, so none preallocates; without preallocation JAX's allocator stops at 75 % of
+# the card unless a fraction is set (a Threading skill-mode batch of 2304 ran out there on an H100).
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}
+export XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-$XLA_PYTHON_CLIENT_MEM_FRACTION}
 pids=()
 for task in threading coffee; do
   for mode in mimicgen skill; do

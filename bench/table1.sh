@@ -17,7 +17,11 @@ episodes=${2:?usage: table1.sh LOG_DIR EPISODES TASK[:K=V,...] ...}
 shift 2
 mkdir -p "$log"
 rm -f "$log/done"
+# Jobs share the card, so none preallocates; without preallocation JAX's allocator stops at 75 % of
+# the card unless a fraction is set (a Threading skill-mode batch of 2304 ran out there on an H100).
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}
+export XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-$XLA_PYTHON_CLIENT_MEM_FRACTION}
 pids=()
 for spec in "$@"; do
   task=${spec%%:*}

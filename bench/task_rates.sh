@@ -11,7 +11,11 @@ out=${1:?usage: task_rates.sh OUT_DIR EPISODES TASK ...}
 episodes=${2:?usage: task_rates.sh OUT_DIR EPISODES TASK ...}
 shift 2
 mkdir -p "$out"
+# Jobs share the card, so none preallocates; without preallocation JAX's allocator stops at 75 % of
+# the card unless a fraction is set (a Threading skill-mode batch of 2304 ran out there on an H100).
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}
+export XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-$XLA_PYTHON_CLIENT_MEM_FRACTION}
 limit=${STEP_TIMEOUT:-560}
 pids=()
 for task in "$@"; do

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from conftest import scripted_signals
 from mujoco import mjx
 
 import tasks
@@ -152,7 +153,7 @@ def test_scene_rests_and_the_drawer_carries_the_pod():
     np.testing.assert_allclose(d.body("coffee_pod").xpos - pod, [0, opened, 0], atol=5e-3)
 
 
-def test_stages_horizon_registry_and_no_demonstrator_yet(task):
+def test_stages_horizon_and_registry(task):
     stages = task.stages()
     assert [s.name for s in stages] == ["grasp_mug", "place_mug_open_lid", "open_drawer",
                                         "grasp_pod", "insert_close"]  # fmt: skip
@@ -162,5 +163,24 @@ def test_stages_horizon_registry_and_no_demonstrator_yet(task):
     for s in stages:
         task.model.body(s.reference_object)  # every reference is a body (datagen_info records it)
     assert task.horizon == 800 and "coffee_preparation" in tasks.REGISTRY
-    with pytest.raises(ValueError, match="no scripted demonstrator"):
-        task.demonstrator()
+
+
+@pytest.mark.slow
+def test_scripted_demo_does_the_five_stages_in_order():
+    """One D0 episode of the scripted demonstrator: the mug grasped, then on the drip plate with
+    the lid open, the drawer open, the pod grasped, then success, all within the horizon."""
+    task = tasks.make("coffee_preparation", "D0",
+                      env_config=EnvConfig(cameras=(), terminate_on_success=False))  # fmt: skip
+
+    def stage_signals(task, state):
+        d = state.data
+        return jnp.stack([task.mug_grasped(d), task.mug_placed_lid_open(d), task.drawer_open(d),
+                          task.pod_grasped(d), task.success(d)])  # fmt: skip
+
+    keys = jax.random.PRNGKey(1)[None]  # seen: success at step 620 of 800
+    signals, unstable = scripted_signals(task, stage_signals, keys)
+    flags = signals[0]
+    assert flags.any(axis=0).all(), f"stages never reached: {np.flatnonzero(~flags.any(axis=0))}"
+    first = flags.argmax(axis=0)
+    assert np.all(np.diff(first) > 0), f"stages out of order: first steps {first}"
+    assert not unstable.any()

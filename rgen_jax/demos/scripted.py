@@ -7,6 +7,8 @@ reached (or its time runs out), after an optional pause. Per-episode randomness 
 speed, pauses) lives in `ScriptState.params`, drawn once at reset, so ten demos differ.
 """
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -93,6 +95,65 @@ def advance(
         pause=jnp.where(done, new_pause, jnp.maximum(script.pause - 1, 0)),
         rng=rng,
     )
+
+
+class Phase(NamedTuple):
+    """One waypoint of a demonstrator: a grip_site target and when it counts as reached.
+
+    Attributes:
+      pos, rot: target position (3,) and rotation (3, 3), world frame.
+      grip: gripper command (-1 open, 1 closed).
+      tol_pos, tol_rot: reached when within both (m, rad); 0 never (the phase then ends by its
+        timeout, e.g. while the gripper closes).
+      timeout: control steps after which the phase ends anyway.
+      speed: largest normalised arm action (None: the episode's speed).
+      reached: a test replacing the pose test (e.g. "the pod is seated").
+    """
+
+    pos: jax.Array
+    rot: jax.Array
+    grip: float
+    tol_pos: float = 0.0
+    tol_rot: float = 0.0
+    timeout: int = 50
+    speed: float | None = None
+    reached: jax.Array | None = None
+
+
+def run_phases(
+    env: Env,
+    state: State,
+    script: ScriptState,
+    phases: list[Phase],
+    speed: jax.Array,
+    max_pause: int = 3,
+) -> tuple[jax.Array, ScriptState]:
+    """One control step through a list of phases: act towards the current phase's target (no arm
+    motion while paused) and advance when it is reached or times out. The last phase holds its
+    target for the rest of the episode. Returns (action (7,), next ScriptState)."""
+    n = len(phases)
+    phase = jnp.clip(script.phase, 0, n - 1)
+    pos_t = jnp.stack([jnp.asarray(ph.pos) for ph in phases])[phase]
+    rot_t = jnp.stack([jnp.asarray(ph.rot) for ph in phases])[phase]
+    grip = jnp.array([ph.grip for ph in phases], jnp.float32)[phase]
+    speeds = jnp.stack([jnp.asarray(speed if ph.speed is None else ph.speed, jnp.float32)
+                        for ph in phases])  # fmt: skip
+    moving = jnp.where(script.pause > 0, 0.0, speeds[phase])
+    action = pose_action(env, state, pos_t, rot_t, grip, moving)
+    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
+
+    pos_err, rot_err = pose_error(env, state, pos_t, rot_t)
+    tol_pos = jnp.array([ph.tol_pos for ph in phases])[phase]
+    tol_rot = jnp.array([ph.tol_rot for ph in phases])[phase]
+    reached = (pos_err < tol_pos) & (rot_err < tol_rot)
+    custom = jnp.array([ph.reached is not None for ph in phases])[phase]
+    tests = jnp.stack([jnp.asarray(False if ph.reached is None else ph.reached)
+                       for ph in phases])  # fmt: skip
+    reached = jnp.where(custom, tests[phase], reached)
+    last = script.phase >= n - 1
+    timeout = jnp.array([ph.timeout for ph in phases])[phase]
+    script = advance(script, reached & ~last, jnp.where(last, 10**6, timeout), max_pause)
+    return action, script
 
 
 def relative_transform(

@@ -60,10 +60,13 @@ def _lid_point(machine_pos, machine_rot, r, angle, n):
     return machine_pos + machine_rot @ local
 
 
-def script_step(task, env: Env, script: scripted.ScriptState, state: State):
-    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+def pod_phases(task, env: Env, state: State, p: dict, prefer_axis=None) -> list[scripted.Phase]:
+    """The demonstrator's phases HOVER ... PRESS from `state`: grasp the pod, seat it in the
+    holder, close the lid. `task` has `pod_body`, `holder_body`, `machine_body`, `hinge_angle`
+    and `lid_closed` (Coffee; Coffee Preparation reuses them for its last two stages). The pads
+    close along the pod's x or y, whichever is nearer `prefer_axis` (default: the hand's x, the
+    smaller wrist turn)."""
     d = state.data
-    p = script.params
     pod = d.xpos[task.pod_body]
     pod_rot = d.xmat[task.pod_body].reshape(3, 3)
     holder = d.xpos[task.holder_body]
@@ -72,11 +75,12 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     hinge = task.hinge_angle(d)
     eef_pos, eef_rot = scripted.eef_pose(env, state)
 
-    # Grasp: top-down, pads closing across the pod's core along its x or y, whichever needs the
-    # smaller wrist turn (the pod is nearly round, so either holds it).
+    # Grasp: top-down, pads closing across the pod's core along its x or y (the pod is nearly
+    # round, so either holds it).
     cand_x, cand_y = pod_rot[:, 0], pod_rot[:, 1]
+    prefer = eef_rot[:, 0] if prefer_axis is None else prefer_axis
     axis = jnp.where(
-        jnp.abs(jnp.dot(cand_x, eef_rot[:, 0])) >= jnp.abs(jnp.dot(cand_y, eef_rot[:, 0])),
+        jnp.abs(jnp.dot(cand_x, prefer)) >= jnp.abs(jnp.dot(cand_y, prefer)),
         cand_x,
         cand_y,
     )
@@ -107,44 +111,36 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     push_pos = _lid_point(machine_pos, machine_rot, p["push_r"], lead, _LID_HALF_THICK + 0.004)
     press_pos = _lid_point(machine_pos, machine_rot, p["push_r"], -0.03, _LID_HALF_THICK + 0.004)
     retreat_pos = jnp.array([eef_pos[0], eef_pos[1], holder_top + 0.12])
-
-    targets = [
-        (grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0),  # HOVER
-        (grasp, rot_grasp, -1.0),  # DESCEND
-        (grasp, rot_grasp, 1.0),  # GRASP
-        (eef_pos.at[2].set(carry_z + 0.03 + eef_from_pod[2]), rot_grasp, 1.0),  # LIFT
-        (above_pos, rot_carry, 1.0),  # ABOVE
-        (align_pos, rot_carry, 1.0),  # ALIGN
-        (lower_pos, rot_carry, 1.0),  # LOWER
-        (eef_pos, eef_rot, -1.0),  # RELEASE
-        (retreat_pos, eef_rot, -1.0),  # RETREAT
-        (over_pos, rot_push, 1.0),  # OVER
-        (behind_pos, rot_push, 1.0),  # BEHIND
-        (push_pos, rot_push, 1.0),  # PUSH
-        (press_pos, rot_push, 1.0),  # PRESS
-    ]
-    phase = jnp.clip(script.phase, 0, PRESS)
-    pos_t = jnp.stack([t[0] for t in targets])[phase]
-    rot_t = jnp.stack([t[1] for t in targets])[phase]
-    grip = jnp.array([t[2] for t in targets])[phase]
-    speed = jnp.where(phase == ALIGN, 0.25, p["speed"])
-    speed = jnp.where(phase == LOWER, 0.4, speed)
-    speed = jnp.where(phase == PUSH, 0.5, speed)
-    speed = jnp.where(script.pause > 0, 0.0, speed)
-    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
-    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
-
-    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
-    # Per phase: HOVER DESCEND GRASP LIFT ABOVE ALIGN LOWER RELEASE RETREAT OVER BEHIND PUSH PRESS.
-    tol_pos = jnp.array([0.01, 0.003, 0.0, 0.015, 0.008, 0.0, 0.0, 0.0, 0.02, 0.02, 0.01, 0.0, 0.0])
-    tol_rot = jnp.array([0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 1.0, 0.15, 0.1, 0.0, 0.0])
-    timeout = jnp.array([60, 40, 8, 40, 60, 30, 50, 15, 30, 50, 40, 80, 10**6])
-    reached = (pos_err < tol_pos[phase]) & (rot_err < tol_rot[phase])
-    reached = jnp.where(phase == ALIGN, aligned, reached)
-    reached = jnp.where(phase == LOWER, (pod[2] <= seat_z + 0.001) & aligned, reached)
-    reached = jnp.where(phase == PUSH, task.lid_closed(d), reached)
     opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.025  # pads clear of the pod
-    reached = jnp.where(phase == RELEASE, opened, reached)
-    reached = jnp.where(phase == GRASP, False, reached)
-    script = scripted.advance(script, reached, timeout[phase], max_pause=3)
-    return action, script
+
+    Ph = scripted.Phase
+    return [
+        Ph(grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0, 0.01, 0.1, 60),  # HOVER
+        Ph(grasp, rot_grasp, -1.0, 0.003, 0.05, 40),  # DESCEND
+        Ph(grasp, rot_grasp, 1.0, timeout=8),  # GRASP
+        Ph(
+            eef_pos.at[2].set(carry_z + 0.03 + eef_from_pod[2]), rot_grasp, 1.0, 0.015, 1.0, 40
+        ),  # LIFT  # fmt: skip
+        Ph(above_pos, rot_carry, 1.0, 0.008, 0.1, 60),  # ABOVE
+        Ph(align_pos, rot_carry, 1.0, timeout=30, speed=0.25, reached=aligned),  # ALIGN
+        Ph(
+            lower_pos,
+            rot_carry,
+            1.0,
+            timeout=50,
+            speed=0.4,
+            reached=(pod[2] <= seat_z + 0.001) & aligned,
+        ),  # LOWER  # fmt: skip
+        Ph(eef_pos, eef_rot, -1.0, timeout=15, reached=opened),  # RELEASE
+        Ph(retreat_pos, eef_rot, -1.0, 0.02, 1.0, 30),  # RETREAT
+        Ph(over_pos, rot_push, 1.0, 0.02, 0.15, 50),  # OVER
+        Ph(behind_pos, rot_push, 1.0, 0.01, 0.1, 40),  # BEHIND
+        Ph(push_pos, rot_push, 1.0, timeout=80, speed=0.5, reached=task.lid_closed(d)),  # PUSH
+        Ph(press_pos, rot_push, 1.0),  # PRESS: held to the end
+    ]
+
+
+def script_step(task, env: Env, script: scripted.ScriptState, state: State):
+    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+    phases = pod_phases(task, env, state, script.params)
+    return scripted.run_phases(env, state, script, phases, script.params["speed"], max_pause=3)

@@ -348,38 +348,38 @@
     <pair geom1="mug_floor" geom2="table_collision"/>
     <pair geom1="mug_floor" geom2="coffee_machine_base_g0"/>
     <pair geom1="mug_floor" geom2="coffee_machine_body"/>
-    <pair geom1="mug_stave_0" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_0" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_0" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_0" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_0" geom2="hand_collision"/>
-    <pair geom1="mug_stave_1" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_1" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_1" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_1" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_1" geom2="hand_collision"/>
-    <pair geom1="mug_stave_2" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_2" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_2" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_2" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_2" geom2="hand_collision"/>
-    <pair geom1="mug_stave_3" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_3" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_3" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_3" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_3" geom2="hand_collision"/>
-    <pair geom1="mug_stave_4" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_4" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_4" geom2="hand_collision"/>
-    <pair geom1="mug_stave_5" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_5" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_5" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_5" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_5" geom2="hand_collision"/>
-    <pair geom1="mug_stave_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_6" geom2="hand_collision"/>
-    <pair geom1="mug_stave_7" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_stave_7" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_stave_7" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_7" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_stave_7" geom2="hand_collision"/>
-    <pair geom1="mug_handle_top" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_handle_top" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_handle_top" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_handle_top" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_handle_top" geom2="hand_collision"/>
-    <pair geom1="mug_handle_bottom" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_handle_bottom" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_handle_bottom" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_handle_bottom" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_handle_bottom" geom2="hand_collision"/>
-    <pair geom1="mug_handle_bar" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="mug_handle_bar" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="mug_handle_bar" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_handle_bar" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="mug_handle_bar" geom2="hand_collision"/>
     <pair geom1="coffee_pod_body" geom2="drawer_bottom"/>
     <pair geom1="coffee_pod_body" geom2="drawer_tray_1"/>

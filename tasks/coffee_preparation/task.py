@@ -20,7 +20,7 @@ Mug yaw: 0 at D0, uniform at D1 and D2. Success (robosuite): the lid closed (hin
 the pod seated in the holder (Coffee's check) and the mug placed: upright within about 2.6 deg
 and touching the machine's drip plate (`coffee_machine_base_g0`). The drawer is not checked.
 
-The scripted demonstrator is `tasks/coffee_preparation/demo.py` (not written yet).
+The scripted demonstrator is `tasks/coffee_preparation/demo.py`.
 """
 
 import math
@@ -91,6 +91,8 @@ class CoffeePreparation(Task):
         self.mug_body = model.body("mug").id
         self.pod_body = model.body("coffee_pod").id
         self.holder_body = model.body("coffee_machine_pod_holder_root").id
+        self.machine_body = model.body("coffee_machine_root").id
+        self.drawer_link_body = model.body("drawer_link").id
         self.lid_body = model.body("coffee_machine_lid_main").id
         self.hinge_qpos = int(model.joint("coffee_machine_lid_hinge").qposadr[0])
         self.drawer_qpos = int(model.joint("goal_slidey").qposadr[0])

@@ -105,14 +105,17 @@
     <pair geom1="round_nut_side_6" geom2="peg2"/>
     <pair geom1="round_nut_side_7" geom2="peg2"/>
     <pair geom1="round_nut_handle" geom2="peg2"/>
-    <!-- The gripper and the handles; pad pairs with torsional friction (condim 4). -->
-    <pair geom1="square_nut_handle" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="square_nut_handle" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <!-- The gripper and the handles; pad pairs with torsional friction (condim 4), stiff: with
+         MuJoCo's default solref/solimp the nut, held by its handle 5-6 cm off its centre, crept
+         round in the pads by 35-88 degrees in scripted D2 episodes (2/4 succeeded), with these by
+         8-30 degrees (4/4; CPU, 2026-12-14). -->
+    <pair geom1="square_nut_handle" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="square_nut_handle" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="square_nut_handle" geom2="finger1_collision"/>
     <pair geom1="square_nut_handle" geom2="finger2_collision"/>
     <pair geom1="square_nut_handle" geom2="hand_collision"/>
-    <pair geom1="round_nut_handle" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="round_nut_handle" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="round_nut_handle" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="round_nut_handle" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <pair geom1="round_nut_handle" geom2="finger1_collision"/>
     <pair geom1="round_nut_handle" geom2="finger2_collision"/>
     <pair geom1="round_nut_handle" geom2="hand_collision"/>

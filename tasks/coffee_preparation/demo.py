@@ -1,0 +1,241 @@
+"""Scripted Coffee Preparation demonstrator, one phase list through the five stages:
+
+1. grasp the mug by its handle from above (pads across the handle bar);
+2. carry it, turning it so the handle points out of the machine, slide it under the pod holder
+   onto the drip plate, let go; then, with the hand level and pointing into the machine, put the
+   closed fingertips under the lid's front edge and lift the lid along its arc to its stop;
+3. grasp the drawer's handle bar from above and pull the drawer out past 0.19 m;
+4. and 5. Coffee's demonstrator (`tasks/coffee/demo.py`): grasp the pod from above, seat it in
+   the holder, push the lid shut.
+
+Reads privileged object poses; runs under `vmap`. Per-episode variety: hover heights, the grasp
+point on the handle, speed, release heights, where under the lid it lifts, how far the drawer is
+pulled, and random pauses.
+
+The hand never passes over the holder with the mug: the handle (6.3 cm from the mug's axis)
+points along the machine's +y, so a hand over it stays 1.3 cm in front of the holder and the
+closed lid. The wrist turn that carries the handle round is chosen when the handle is grasped
+(of the two grasps 180 degrees apart, the one that leaves joint 7 nearer its centre at the end).
+"""
+
+import jax
+import jax.numpy as jnp
+
+from rgen_jax.demos import scripted
+from rgen_jax.sim.env import Env, State
+from tasks.coffee import demo as coffee_demo
+
+# Mug frame (tasks/coffee_preparation/make_scene.py).
+_MUG_AXIS_Y = -0.0225  # the mug body's axis
+_MUG_BOTTOM = -0.0386
+_HANDLE_BAR_Y = 0.0405
+_HANDLE_GRIP_Z = 0.008  # grip site here puts the pads' centre 1.2 cm up the 4.6 cm bar
+# Machine frame (tasks/coffee/scene.xml.in).
+_PLATE_TOP_Z = -0.1005
+_MUG_ON_PLATE_Y = 0.115  # mug axis on the plate (plate y 0.05 to 0.15, tower face at 0.05)
+_LID_BOTTOM_Z = 0.106 - coffee_demo._LID_HALF_THICK
+_FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
+_Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _mug_phases)
+_ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
+_LID_NEAR = 0.42  # m, horizontal, from the base (D0's lid is 0.50 away; see _lid_phases)
+_LID_SIDE_X = 0.0175  # the fingertips this far from the lid's middle when lifting from a side
+_VIA = jnp.array([-0.05, -0.05, 1.05])  # grip site, between the machine and the drawer
+# Drawer link frame (robosuite's LongDrawerObject).
+_DRAWER_BAR = jnp.array([0.0, -0.22, 0.04])
+_DRAWER_TARGET = -0.23  # slide position to pull to (stage 3 needs < -0.19)
+# In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
+_POD_PADS = jnp.array([1.0, 0.0, 0.0])
+
+N_MUG_PHASES, N_LID_PHASES, N_DRAWER_PHASES = 9, 5, 8
+N_PHASES = N_MUG_PHASES + N_LID_PHASES + N_DRAWER_PHASES + 13  # then Coffee's 13
+
+
+def init_script(rng: jax.Array) -> scripted.ScriptState:
+    """Per-episode random parameters of the demonstrator."""
+    keys = jax.random.split(rng, 13)
+
+    def u(i, lo, hi):
+        return jax.random.uniform(keys[i], (), minval=lo, maxval=hi)
+
+    params = {
+        # Coffee's, for stages 4 and 5.
+        "hover_dz": u(0, 0.04, 0.08),
+        "grasp_dz": u(1, 0.0, 0.005),
+        "speed": u(2, 0.75, 1.0),  # Coffee's 0.6-1.0 left too little of the 800 steps at D2
+        "carry_dz": u(3, 0.02, 0.04),
+        "push_r": u(4, 0.06, 0.08),
+        "release_dz": u(5, 0.001, 0.003),
+        # Mug, lid and drawer.
+        "handle_dy": u(6, -0.002, 0.002),
+        "handle_dz": u(7, -0.003, 0.003),
+        "mug_hover_dz": u(8, 0.03, 0.06),
+        "mug_release_dz": u(9, 0.001, 0.003),
+        "lid_r": u(10, 0.079, 0.083),
+        "pull": u(11, 0.0, 0.02),
+    }
+    zero = jnp.zeros((), jnp.int32)
+    return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[12])
+
+
+def _machine_point(machine_pos, machine_rot, y, z):
+    return machine_pos + machine_rot @ jnp.array([0.0, y, z])
+
+
+def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
+    d = state.data
+    mug = d.xpos[task.mug_body]
+    rot_u = d.xmat[task.mug_body].reshape(3, 3)
+    m_pos = d.xpos[task.machine_body]
+    m_rot = d.xmat[task.machine_body].reshape(3, 3)
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
+    q7 = d.qpos[env.robot.arm_qpos[6]]
+    hand_yaw = scripted.yaw_of(eef_rot)
+    mug_yaw = scripted.yaw_of(rot_u)
+    place_yaw = scripted.yaw_of(m_rot)  # handle along the machine's +y
+
+    # Grasp: pads across the bar (along the mug's x). Of the two grasps (180 degrees apart) and
+    # the ways round for the carrying turn, the ones that keep joint 7 (-1 rad per rad of hand
+    # yaw) inside its range and end it nearest _Q7_PLACED, from where the level hand of the lid
+    # stage is in reach (beyond about 1.7 rad the wrist ran into its limit there).
+    def carry_turn(q7_now):
+        cands = scripted.nearest_turn(place_yaw - mug_yaw, 2 * jnp.pi) + 2 * jnp.pi * jnp.arange(
+            -1.0, 2.0
+        )
+        ok = jnp.abs(q7_now - cands) < scripted.Q7_LIMIT - 0.3
+        cost = jnp.where(ok, jnp.abs(q7_now - cands - _Q7_PLACED), 10.0 + jnp.abs(q7_now - cands))
+        return cands[jnp.argmin(cost)], jnp.min(cost)
+
+    def grasp_cost(offset):
+        grasp_turn = scripted.nearest_turn(mug_yaw + offset - hand_yaw, 2 * jnp.pi)
+        return carry_turn(q7 - grasp_turn)[1], grasp_turn
+
+    cost_0, turn_0 = grasp_cost(0.0)
+    cost_pi, turn_pi = grasp_cost(jnp.pi)
+    g_yaw = hand_yaw + jnp.where(cost_0 <= cost_pi, turn_0, turn_pi)
+    rot_g = scripted.top_down_yaw(g_yaw)
+    grasp = mug + rot_u @ jnp.array(
+        [0.0, _HANDLE_BAR_Y + p["handle_dy"], _HANDLE_GRIP_Z + p["handle_dz"]]
+    )
+
+    # Carrying: servo the mug itself, the remaining turn the chosen way round, at most 0.3 rad
+    # ahead (the controller would take the short way round; a faster turn swings the mug).
+    turn = carry_turn(q7)[0]
+    rot_carry = scripted.rot_z(jnp.clip(turn, -0.3, 0.3)) @ eef_rot
+    axis_in_mug = jnp.array([0.0, _MUG_AXIS_Y, 0.0])
+    plate_z = _PLATE_TOP_Z - _MUG_BOTTOM
+
+    def mug_at(y, dz):  # mug frame origin for its axis at machine (0, y), bottom dz over the plate
+        return _machine_point(m_pos, m_rot, y, plate_z + dz) - m_rot @ axis_in_mug
+
+    def eef_for(mug_target):
+        return eef_pos + mug_target - mug
+
+    pre = mug_at(_MUG_ON_PLATE_Y + 0.07, 0.03)
+    slide = mug_at(_MUG_ON_PLATE_Y, 0.012)
+    rest = mug_at(_MUG_ON_PLATE_Y, p["mug_release_dz"])
+    lift_z = pre[2] + 0.03  # mug bottom 6 cm over the plate
+    yaw_ok = jnp.abs(turn) < 0.05
+    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
+    up = eef_pos.at[2].set(m_pos[2] + _LID_BOTTOM_Z + 0.06)
+
+    Ph = scripted.Phase
+    return [
+        Ph(grasp.at[2].add(p["mug_hover_dz"]), rot_g, -1.0, 0.01, 0.1, 60),  # hover
+        Ph(grasp, rot_g, -1.0, 0.003, 0.05, 40),  # descend
+        Ph(grasp, rot_g, 1.0, timeout=8),  # grasp
+        Ph(eef_pos.at[2].add(lift_z - mug[2]), eef_rot, 1.0, 0.01, 1.0, 30),  # lift
+        Ph(eef_for(pre), rot_carry, 1.0, timeout=100, speed=0.6,
+           reached=(jnp.linalg.norm(pre - mug) < 0.01) & yaw_ok),  # carry, turning
+        Ph(eef_for(slide), rot_carry, 1.0, timeout=50, speed=0.4,
+           reached=(jnp.linalg.norm(slide - mug) < 0.004) & yaw_ok),  # slide under the holder
+        Ph(eef_for(rest), rot_carry, 1.0, timeout=25, speed=0.3,
+           reached=mug[2] <= rest[2] + 0.001),  # lower onto the plate
+        Ph(eef_pos, eef_rot, -1.0, timeout=15, reached=opened),  # release
+        Ph(up, eef_rot, -1.0, 0.015, 1.0, 30),  # up, clear of the handle
+    ]  # fmt: skip
+
+
+def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
+    d = state.data
+    m_pos = d.xpos[task.machine_body]
+    m_rot = d.xmat[task.machine_body].reshape(3, 3)
+    eef_rot = scripted.eef_pose(env, state)[1]
+    hinge = task.hinge_angle(d)
+    # The hand level, fingers closed, their tips under the lid's overhanging front edge, which
+    # they lift along its arc. The hand points into the machine (along its -y), unless the lid is
+    # within _LID_NEAR of the robot's base: then the arm folds onto its joint limits (joints 4
+    # and 6, at D2) and could not reach the drawer afterwards, so the hand comes from a side,
+    # pointing along the edge (the machine's -x or +x, whichever points more away from the
+    # base). From a side at D0 the wrist ran into its limit, hence not always.
+    edge_y = coffee_demo._HINGE[1] + p["lid_r"]
+    lid_front = _machine_point(m_pos, m_rot, edge_y, 0.0)
+    radial = (lid_front - _ROBOT_BASE).at[2].set(0.0)
+    near = jnp.linalg.norm(radial) < _LID_NEAR
+    side = jnp.where(jnp.dot(m_rot[:, 0], radial) < 0, -1.0, 1.0)  # the side facing away
+    a = jnp.where(near, side * m_rot[:, 0], -m_rot[:, 1])
+    tip_x = jnp.where(near, -side * _LID_SIDE_X, 0.0)  # the tips' machine x
+    up = jnp.array([0.0, 0.0, 1.0])
+    x = jnp.cross(up, a)
+    x = x * jnp.where(jnp.dot(eef_rot[:, 0], x) < 0, -1.0, 1.0)
+    rot_h = jnp.stack([x, jnp.cross(a, x), a], axis=1)
+    tip_z = _LID_BOTTOM_Z - _FINGER_HALF - 0.0025
+    m_x = m_rot[:, 0] * tip_x
+    under = _machine_point(m_pos, m_rot, edge_y, tip_z) + m_x
+    out = under - 0.11 * a + 0.06 * up
+    back = under - 0.09 * a
+    below = -(coffee_demo._LID_HALF_THICK + _FINGER_HALF + 0.001)
+    lead = jnp.minimum(hinge + 0.35, 2.3)
+    lift = coffee_demo._lid_point(m_pos, m_rot, p["lid_r"], lead, below) + m_x
+    away = under - 0.12 * a + 0.1 * up  # out in front or beside, above the closed lid's height
+    Ph = scripted.Phase
+    return [
+        Ph(out, rot_h, 1.0, 0.02, 0.2, 40),  # out in front of the lid, turning the hand level
+        Ph(back, rot_h, 1.0, 0.015, 0.15, 40),  # down, below the lid's edge
+        Ph(under, rot_h, 1.0, 0.003, 0.1, 40, speed=0.4),  # fingertips under the edge
+        Ph(lift, rot_h, 1.0, timeout=100, speed=0.5, reached=hinge > 2.085),  # lift to the stop
+        Ph(away, rot_h, 1.0, 0.03, 1.0, 30),  # back out
+    ]
+
+
+def _drawer_phases(task, env, state, p) -> list[scripted.Phase]:
+    d = state.data
+    link = d.xpos[task.drawer_link_body]
+    rot_l = d.xmat[task.drawer_link_body].reshape(3, 3)
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
+    bar = link + rot_l @ _DRAWER_BAR
+    rot_d = scripted.top_down_rotation(rot_l[:, 1], prefer_x=eef_rot[:, 0])
+    grasp = bar - jnp.array([0.0, 0.0, coffee_demo._PAD_ABOVE_SITE])
+    q = task.drawer_position(d)
+    target = _DRAWER_TARGET - p["pull"]
+    pull = eef_pos + rot_l[:, 1] * (target - q)  # opening is the link's -y
+    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
+    pod = d.xpos[task.pod_body]
+    over_pod = pod.at[2].set(bar[2] + 0.1)
+    rot_pod = scripted.top_down_rotation(_POD_PADS, prefer_x=eef_rot[:, 0])
+    Ph = scripted.Phase
+    return [
+        # Through a waypoint near the reset pose, already turned for the bar: after lifting the
+        # lid near the robot the arm is folded (joint 4 at its limit), and going straight to the
+        # bar it unfolded into a stretched posture that could not reach down to it.
+        Ph(_VIA, rot_d, -1.0, 0.06, 0.5, 40),
+        Ph(grasp.at[2].add(0.06 + p["hover_dz"]), rot_d, -1.0, 0.01, 0.1, 70),  # hover
+        Ph(grasp, rot_d, -1.0, 0.003, 0.05, 40),  # descend
+        Ph(grasp, rot_d, 1.0, timeout=8),  # grasp the bar
+        Ph(pull, rot_d, 1.0, timeout=80, speed=0.6, reached=q < target + 0.005),  # pull
+        Ph(eef_pos, eef_rot, -1.0, timeout=15, reached=opened),  # release
+        Ph(eef_pos.at[2].set(bar[2] + 0.1), eef_rot, -1.0, 0.02, 1.0, 30),  # up
+        # Over the pod, high: a straight line down to it would push the front panel shut.
+        Ph(over_pod, rot_pod, -1.0, 0.02, 0.2, 50),
+    ]
+
+
+def script_step(task, env: Env, script: scripted.ScriptState, state: State):
+    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+    p = script.params
+    phases = (
+        _mug_phases(task, env, state, p)
+        + _lid_phases(task, env, state, p)
+        + _drawer_phases(task, env, state, p)
+        + coffee_demo.pod_phases(task, env, state, p, prefer_axis=_POD_PADS)
+    )
+    return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
