@@ -31,7 +31,7 @@ import jax
 import numpy as np
 import tqdm
 
-from rgen_jax import parallel
+from rgen_jax import parallel, platform
 from rgen_jax.datagen import mimicgen, skill
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
@@ -225,6 +225,7 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--no-resume", action="store_true", help="discard earlier parts and restart")
     args = p.parse_args(argv)
+    platform.configure_cpu_flags()  # before the backend starts (read when it does)
     jax.config.update("jax_default_matmul_precision", "highest")
     out = pathlib.Path(args.out)
     parts = out.with_name(out.name + ".parts")

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rgen_jax import geometry, parallel
+from rgen_jax import geometry, parallel, platform
 from rgen_jax.demos import hdf5
 
 
@@ -132,10 +132,9 @@ def main(argv=None) -> int:
         help="store no images (generation needs none; images can be rendered from the states)",
     )
     args = p.parse_args(argv)
+    platform.configure_cpu_flags()  # before the backend starts (read when it does)
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
-    if jax.default_backend() == "cpu" and "fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-        print("note: on a CPU set XLA_FLAGS=--xla_cpu_use_fusion_emitters=false", file=sys.stderr)
     try:
         if args.num < 1 or args.batch < 1:
             raise ValueError("--num and --batch must be >= 1")
