@@ -43,10 +43,11 @@ def jit_reset(env):
     return jax.jit(env.reset)
 
 
-def scripted_signals(task, signals, keys):
-    """Run the task's scripted demonstrator from resets for `keys` (B, 2) over its horizon, as
-    one `jit(vmap(scan))`; returns `signals(task, state)` per step (B, T, ...) and the unstable
-    flags (B, T). The task's env_config should have no cameras and terminate_on_success off."""
+def scripted_signals(task, signals, keys, length=None):
+    """Run the task's scripted demonstrator from resets for `keys` (B, 2) over `length` steps
+    (default: its horizon), as one `jit(vmap(scan))`; returns `signals(task, state)` per step
+    (B, T, ...) and the unstable flags (B, T). The task's env_config should have no cameras and
+    terminate_on_success off."""
     env = task.make_env()
     init_script, script_step = task.demonstrator()
 
@@ -60,6 +61,6 @@ def scripted_signals(task, signals, keys):
             state = env.step(state, action)
             return (state, script), (signals(task, state), state.info["unstable"])
 
-        return jax.lax.scan(body, (state, script), None, length=task.horizon)[1]
+        return jax.lax.scan(body, (state, script), None, length=length or task.horizon)[1]
 
     return jax.device_get(jax.jit(jax.vmap(episode))(keys))

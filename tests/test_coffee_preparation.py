@@ -168,7 +168,7 @@ def test_stages_horizon_and_registry(task):
 @pytest.mark.slow
 def test_scripted_demo_does_the_five_stages_in_order():
     """One D0 episode of the scripted demonstrator: the mug grasped, then on the drip plate with
-    the lid open, the drawer open, the pod grasped, then success, all within the horizon."""
+    the lid open, the drawer open, the pod grasped, then success, within 700 of the 800 steps."""
     task = tasks.make("coffee_preparation", "D0",
                       env_config=EnvConfig(cameras=(), terminate_on_success=False))  # fmt: skip
 
@@ -177,8 +177,8 @@ def test_scripted_demo_does_the_five_stages_in_order():
         return jnp.stack([task.mug_grasped(d), task.mug_placed_lid_open(d), task.drawer_open(d),
                           task.pod_grasped(d), task.success(d)])  # fmt: skip
 
-    keys = jax.random.PRNGKey(1)[None]  # seen: success at step 620 of 800
-    signals, unstable = scripted_signals(task, stage_signals, keys)
+    keys = jax.random.PRNGKey(1)[None]  # seen: success at step 620
+    signals, unstable = scripted_signals(task, stage_signals, keys, length=700)
     flags = signals[0]
     assert flags.any(axis=0).all(), f"stages never reached: {np.flatnonzero(~flags.any(axis=0))}"
     first = flags.argmax(axis=0)

@@ -2,8 +2,9 @@
 
 1. grasp the mug by its handle from above (pads across the handle bar);
 2. carry it, turning it so the handle points out of the machine, slide it under the pod holder
-   onto the drip plate, let go; then, with the hand level and pointing into the machine, put the
-   closed fingertips under the lid's front edge and lift the lid along its arc to its stop;
+   onto the drip plate, let go; then, with the hand level and pointing into the machine (or along
+   the lid's edge from a side, where the machine stands near the robot), put the closed
+   fingertips under the lid's front edge and lift the lid along its arc to its stop;
 3. grasp the drawer's handle bar from above and pull the drawer out past 0.19 m;
 4. and 5. Coffee's demonstrator (`tasks/coffee/demo.py`): grasp the pod from above, seat it in
    the holder, push the lid shut.
@@ -14,8 +15,12 @@ pulled, and random pauses.
 
 The hand never passes over the holder with the mug: the handle (6.3 cm from the mug's axis)
 points along the machine's +y, so a hand over it stays 1.3 cm in front of the holder and the
-closed lid. The wrist turn that carries the handle round is chosen when the handle is grasped
-(of the two grasps 180 degrees apart, the one that leaves joint 7 nearer its centre at the end).
+closed lid. The wrist turn that carries the handle round is chosen when the handle is grasped:
+of the two grasps 180 degrees apart and the two ways round, the ones that keep joint 7 in range
+and end it nearest _Q7_PLACED.
+
+Scripted success on the CPU: D0 4/4 (and 18 of 20 in the source collection), D2 2/6
+(docs/benchmarks.md says what fails).
 """
 
 import jax
@@ -46,8 +51,7 @@ _DRAWER_TARGET = -0.23  # slide position to pull to (stage 3 needs < -0.19)
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
-N_MUG_PHASES, N_LID_PHASES, N_DRAWER_PHASES = 9, 5, 8
-N_PHASES = N_MUG_PHASES + N_LID_PHASES + N_DRAWER_PHASES + 13  # then Coffee's 13
+N_PHASES = 9 + 5 + 8 + 13  # mug, lid, drawer, then Coffee's pod phases
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -238,4 +242,5 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
         + _drawer_phases(task, env, state, p)
         + coffee_demo.pod_phases(task, env, state, p, prefer_axis=_POD_PADS)
     )
+    assert len(phases) == N_PHASES, len(phases)  # at trace time
     return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
