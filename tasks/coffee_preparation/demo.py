@@ -47,7 +47,11 @@ _LID_SIDE_X = 0.0175  # the fingertips this far from the lid's middle when lifti
 _VIA = jnp.array([-0.05, -0.05, 1.05])  # grip site, between the machine and the drawer
 # Drawer link frame (robosuite's LongDrawerObject).
 _DRAWER_BAR = jnp.array([0.0, -0.22, 0.04])
-_DRAWER_TARGET = -0.23  # slide position to pull to (stage 3 needs < -0.19)
+# Slide position to pull to: just past stage 3's -0.19, so the hand lets go within a few steps
+# of the stage's signal. Generation starts the pod's segment 5-10 steps after that signal, in
+# the frame of the pod, which rides in the drawer: a pull still going on then (this pulled to
+# -0.23..-0.25 before) moved the pod under its own segment and every generated pod grasp missed.
+_DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
@@ -75,7 +79,7 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
         "mug_hover_dz": u(8, 0.03, 0.06),
         "mug_release_dz": u(9, 0.001, 0.003),
         "lid_r": u(10, 0.079, 0.083),
-        "pull": u(11, 0.0, 0.02),
+        "pull": u(11, 0.0, 0.005),
     }
     zero = jnp.zeros((), jnp.int32)
     return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[12])
