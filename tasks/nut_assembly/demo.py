@@ -38,8 +38,8 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
     return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[4])
 
 
-def _nut_targets(task, env, state, p, kind: str):
-    """Per phase (position, rotation, gripper) targets and the phase's reached test for one nut."""
+def _nut_phases(task, env, state, p, kind: str) -> list[scripted.Phase]:
+    """The phases HOVER ... RETREAT for one nut."""
     d = state.data
     nut = d.xpos[task.nut_bodies[kind]]
     rot_n = d.xmat[task.nut_bodies[kind]].reshape(3, 3)
@@ -59,57 +59,39 @@ def _nut_targets(task, env, state, p, kind: str):
     lateral = (peg - nut).at[2].set(0.0)
     centred = jnp.linalg.norm(lateral) < 0.003
     down = jnp.where(centred, jnp.clip(TABLE_Z + 0.02 - nut[2], -0.015, 0.0), 0.0)
-    targets = [
-        (grasp.at[2].add(p["hover_dz"]), rot_g, -1.0),  # HOVER
-        (grasp, rot_g, -1.0),  # DESCEND
-        (grasp, rot_g, 1.0),  # GRASP
-        (eef_pos.at[2].set(_CARRY + 0.03), eef_rot, 1.0),  # LIFT
-        (eef_pos + (carry - nut), eef_rot, 1.0),  # ABOVE
-        (eef_pos + (hover - nut), eef_rot, 1.0),  # ALIGN
-        (eef_pos + lateral + jnp.array([0.0, 0.0, down]), eef_rot, 1.0),  # LOWER
-        (eef_pos, eef_rot, -1.0),  # RELEASE
-        (eef_pos.at[2].set(_CARRY + 0.05), eef_rot, -1.0),  # RETREAT
-    ]
     opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.03  # pads clear of the handle
-    special = {
-        ALIGN: jnp.linalg.norm(hover - nut) < 0.002,
-        LOWER: nut[2] < TABLE_Z + 0.035,
-        RELEASE: opened,
-        GRASP: jnp.zeros((), bool),
-    }
-    return targets, special
+    carrying = jnp.minimum(p["speed"], 0.7)
+    Ph = scripted.Phase
+    return [
+        Ph(grasp.at[2].add(p["hover_dz"]), rot_g, -1.0, 0.01, 0.1, 50),  # HOVER
+        Ph(grasp, rot_g, -1.0, 0.003, 0.05, 30),  # DESCEND
+        Ph(grasp, rot_g, 1.0, timeout=8),  # GRASP
+        Ph(eef_pos.at[2].set(_CARRY + 0.03), eef_rot, 1.0, 0.03, 1.0, 30, carrying),  # LIFT
+        Ph(eef_pos + (carry - nut), eef_rot, 1.0, 0.01, 1.0, 50, carrying),  # ABOVE
+        Ph(
+            eef_pos + (hover - nut),
+            eef_rot,
+            1.0,
+            timeout=40,
+            speed=0.3,
+            reached=jnp.linalg.norm(hover - nut) < 0.002,
+        ),  # ALIGN  # fmt: skip
+        Ph(
+            eef_pos + lateral + jnp.array([0.0, 0.0, down]),
+            eef_rot,
+            1.0,
+            timeout=40,
+            speed=0.3,
+            reached=nut[2] < TABLE_Z + 0.035,
+        ),  # LOWER  # fmt: skip
+        Ph(eef_pos, eef_rot, -1.0, timeout=10, reached=opened),  # RELEASE
+        Ph(eef_pos.at[2].set(_CARRY + 0.05), eef_rot, -1.0, 0.02, 1.0, 25),  # RETREAT
+    ]
 
 
 def script_step(task, env: Env, script: scripted.ScriptState, state: State):
-    """One control step of the demonstrator: (action (7,), next ScriptState)."""
+    """One control step of the demonstrator: (action (7,), next ScriptState). The round nut's
+    phases follow the square nut's; its RETREAT is held to the end."""
     p = script.params
-    second = script.phase >= N_PHASES
-    sq, sq_special = _nut_targets(task, env, state, p, "square")
-    rd, rd_special = _nut_targets(task, env, state, p, "round")
-    phase = jnp.clip(script.phase - jnp.where(second, N_PHASES, 0), 0, N_PHASES - 1)
-    last = script.phase >= 2 * N_PHASES - 1  # the round nut's RETREAT: hold there
-
-    def pick(i):  # field i of the current phase's target, of the nut being handled
-        of = [jnp.stack([jnp.asarray(t[i]) for t in targets])[phase] for targets in (sq, rd)]
-        return jnp.where(second, of[1], of[0])
-
-    pos_t, rot_t, grip = pick(0), pick(1), pick(2)
-    carrying = (phase == LIFT) | (phase == ABOVE)
-    speed = jnp.where(carrying, jnp.minimum(p["speed"], 0.7), p["speed"])
-    speed = jnp.where((phase == ALIGN) | (phase == LOWER), 0.3, speed)
-    speed = jnp.where(script.pause > 0, 0.0, speed)
-    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
-    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
-
-    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
-    # Per phase: HOVER DESCEND GRASP LIFT ABOVE ALIGN LOWER RELEASE RETREAT.
-    tol_pos = jnp.array([0.01, 0.003, 0.0, 0.03, 0.01, 0.0, 0.0, 0.0, 0.02])
-    tol_rot = jnp.array([0.1, 0.05, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0])
-    timeout = jnp.array([50, 30, 8, 30, 50, 40, 40, 10, 25])
-    reached = (pos_err < tol_pos[phase]) & (rot_err < tol_rot[phase])
-    for k in (ALIGN, LOWER, RELEASE, GRASP):
-        reached = jnp.where(phase == k, jnp.where(second, rd_special[k], sq_special[k]), reached)
-    reached = reached & ~last
-    t_out = jnp.where(last, 10**6, timeout[phase])
-    script = scripted.advance(script, reached, t_out, max_pause=3)
-    return action, script
+    phases = _nut_phases(task, env, state, p, "square") + _nut_phases(task, env, state, p, "round")
+    return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
