@@ -35,14 +35,17 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def make_rollout(policy: hsp_lib.HSP, horizon: int, trace: int = 0, mesh=None):
+def make_rollout(
+    policy: hsp_lib.HSP, horizon: int, trace: int = 0, mesh=None, progress_every: int = 0
+):
     """jit of `policy.rollout` for a fixed horizon and video trace count, its batch split over
-    `mesh` (`parallel.make_mesh`; None: one device). With several devices each records its
+    `mesh` (`parallel.make_mesh`; None: one device); `progress_every` > 0 prints the step and
+    the successes so far (per device) every that many steps. With several devices each records its
     first `trace` environments and the first device's are returned (global envs 0..trace-1),
     so the per-device batch must hold at least `trace` environments."""
 
     def fn(models, md, keys):
-        return policy.rollout(models, md, keys, horizon, trace)
+        return policy.rollout(models, md, keys, horizon, trace, progress_every)
 
     run = parallel.data_parallel(fn, mesh, (None, 0, 0), (0, 1 if trace else None))
     if mesh is None or mesh.size == 1 or not trace:

@@ -25,6 +25,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import nnx, struct
 
 from rgen_jax import geometry
@@ -362,11 +363,18 @@ class HSP:
         return h, s
 
     def rollout(
-        self, models: Models, md: Mode, keys: jax.Array, horizon: int, trace: int = 0
+        self,
+        models: Models,
+        md: Mode,
+        keys: jax.Array,
+        horizon: int,
+        trace: int = 0,
+        progress_every: int = 0,
     ) -> tuple[HSPState, jax.Array | None]:
         """Episodes from fresh resets for `keys` (B, 2) under `md` (one variant, or one per
         environment); returns the final policy states and, for the first `trace` environments,
-        qpos per step (T, trace, nq) for videos."""
+        qpos per step (T, trace, nq) for videos. With `progress_every` > 0 the host prints the
+        step and the successes so far every that many steps (a batch can run for minutes)."""
 
         def reset(key):
             k_env, k_h = jax.random.split(key)
@@ -375,9 +383,21 @@ class HSP:
 
         s, h = jax.vmap(reset)(keys)
 
-        def body(carry, _):
+        def body(carry, t):
             h, s = self.step(models, md, *carry)
+            if progress_every:
+                jax.lax.cond(
+                    (t + 1) % progress_every == 0,
+                    lambda: jax.debug.callback(_print_progress, t + 1, h.success, horizon=horizon),
+                    lambda: None,
+                )
             return (h, s), (s.data.qpos[:trace] if trace else None)
 
-        (h, _), qpos = jax.lax.scan(body, (h, s), None, length=horizon)
+        (h, _), qpos = jax.lax.scan(body, (h, s), jnp.arange(horizon))
         return h, qpos
+
+
+def _print_progress(t, success, horizon: int) -> None:
+    success = np.asarray(success)
+    done = f"{int(success.sum())} of {success.size} succeeded"
+    print(f"  step {int(t)}/{horizon}: {done}", flush=True)

@@ -334,7 +334,9 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
     t0 = time.perf_counter()
     videos = min(cfg.videos, episodes, batch // mesh.size // len(variants))
     trace = videos * len(variants)
-    rollout = evaluation.make_rollout(policy, horizon, trace=trace, mesh=mesh)
+    rollout = evaluation.make_rollout(
+        policy, horizon, trace=trace, mesh=mesh, progress_every=max(1, horizon // 8)
+    )
     results, traces = evaluation.evaluate(
         policy, models, variants, episodes, seeds, batch, horizon,
         log=lambda s: log(f"[evaluate] {s}"), rollout=rollout, videos=videos,
