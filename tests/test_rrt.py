@@ -1,4 +1,5 @@
-"""RRT-connect: routes around obstacles, fails cleanly, and its paths are free under C MuJoCo."""
+"""RRT-connect and the planner: routes around obstacles, fails cleanly, paths free under C MuJoCo,
+ends inside the margin."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from rgen_jax import geometry
 from rgen_jax.planning import collision, rrt
+from rgen_jax.planning import planner as planner_lib
 from rgen_jax.sim import controller as ctl
 
 LOWER, UPPER = -jnp.ones(7) * 3.0, jnp.ones(7) * 3.0
@@ -83,3 +86,31 @@ def test_planned_arm_path_is_free_under_c_mujoco(box_model):
             for g1 in robot:
                 for g2 in checker.obstacles:
                     assert mujoco.mj_geomDistance(m, d, g1, int(g2), 0.05, None) > 0.0
+
+
+@pytest.mark.slow
+def test_planner_relaxes_to_an_end_inside_the_margin_but_not_to_a_deep_goal(box_model):
+    """A grasp's initiation pose may sit inside the margin of the object (conservative spheres):
+    the plan then keeps that end's clearance (less 1 mm) all along; a goal deeper than
+    `end_slack` inside still fails."""
+    m = box_model
+    planner = planner_lib.Planner(m)
+    cfg = planner.config
+    qpos = jnp.asarray(m.qpos0, jnp.float32).at[planner.robot.arm_qpos].set(ctl.INIT_QPOS)
+    box = m.body("box").pos
+    down = jnp.asarray(np.diag([1.0, -1.0, -1.0]), jnp.float32)
+    plan = jax.jit(planner.plan)
+    dist = jax.jit(jax.vmap(lambda q: planner.checker.distance(q, qpos)))
+    # Grip site 4 cm above the box's centre: the finger spheres 1-2 mm from its top face.
+    near = plan(
+        jax.random.PRNGKey(0), qpos, geometry.pose_matrix(box + jnp.array([0, 0, 0.04]), down)
+    )
+    d_goal = float(dist(near.q_goal[None])[0])
+    assert 0.0 < d_goal < cfg.margin and not bool(near.goal_free)
+    assert bool(near.ok)
+    np.testing.assert_allclose(float(near.clearance), d_goal - 1e-3, atol=1e-5)
+    assert float(dist(near.targets).min()) > float(near.clearance)
+    # Grip site at the box's centre: the fingers deep inside it.
+    deep = plan(jax.random.PRNGKey(0), qpos, geometry.pose_matrix(box, down))
+    assert float(dist(deep.q_goal[None])[0]) < cfg.margin - cfg.end_slack
+    assert bool(deep.ik_ok) and not bool(deep.rrt_ok) and not bool(deep.ok)

@@ -25,6 +25,11 @@ class PlannerConfig:
     steps: length of the returned joint-target sequence (control steps).
     joint_step: largest joint change per control step along the path (rad; 0.08 = 1.6 rad/s).
     margin: clearance to obstacles (m).
+    end_slack: how far below `margin` the clearance of a path may fall where its start or goal
+      already lies that close (m). The arm is covered by conservative spheres, so a reset pose
+      beside a machine, or an initiation pose over the object it is about to grasp, can sit
+      inside the margin while the real geoms are apart; the path then keeps the clearance of its
+      worse end (less 1 mm) instead of failing. An end deeper than this still fails the plan.
     ik: IK settings.
     rrt: RRT-connect settings.
     """
@@ -32,6 +37,7 @@ class PlannerConfig:
     steps: int = 60
     joint_step: float = 0.08
     margin: float = 0.005
+    end_slack: float = 0.02
     ik: ik_lib.IKConfig = ik_lib.IKConfig()
     rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
 
@@ -43,7 +49,8 @@ class ConnectPlan:
     needed: () int32 control steps the path takes at `joint_step`.
     ok: () bool IK, RRT and the time budget all succeeded.
     ik_ok, rrt_ok: () bool the parts of `ok`.
-    start_free, goal_free: () bool whether the start / IK goal are collision-free.
+    start_free, goal_free: () bool whether the start / IK goal keep the full margin.
+    clearance: () the clearance (m) the path was planned with (`PlannerConfig.end_slack`).
     q_goal: (7,) the IK solution.
     """
 
@@ -54,6 +61,7 @@ class ConnectPlan:
     rrt_ok: jax.Array
     start_free: jax.Array
     goal_free: jax.Array
+    clearance: jax.Array
     q_goal: jax.Array
 
 
@@ -76,7 +84,7 @@ class Planner:
         self.ik = ik_lib.IK(model, config.ik)
         self.checker = collision.CollisionChecker(model, margin=config.margin)
         # Jitted so the many collision checks of a plan (RRT, shortcuts, ends) trace it once.
-        self._free_in = jax.jit(self.checker.free_in)
+        self._distance_in = jax.jit(self.checker.distance_in)
 
     def plan(
         self, rng: jax.Array, qpos: jax.Array, T_target: jax.Array, attached: jax.Array | int = -1
@@ -94,9 +102,12 @@ class Planner:
         sol = self.ik.solve(rng_ik, T_target[:3, 3], T_target[:3, :3], q_now, qpos)
 
         scene = self.checker.scene(qpos, attached)
+        distance = self._distance_in
+        ends = jnp.minimum(distance(scene, q_now), distance(scene, sol.q))
+        clearance = jnp.clip(ends - 1e-3, cfg.margin - cfg.end_slack, cfg.margin)
 
         def free(q):
-            return self._free_in(scene, q)
+            return distance(scene, q) > clearance
 
         plan = rrt_lib.plan(rng_rrt, q_now, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt)
         line = jnp.linspace(0.0, 1.0, cfg.rrt.waypoints)[:, None] * (sol.q - q_now) + q_now
@@ -108,7 +119,8 @@ class Planner:
             ok=sol.success & plan.success & (needed <= cfg.steps),
             ik_ok=sol.success,
             rrt_ok=plan.success,
-            start_free=free(q_now),
-            goal_free=free(sol.q),
+            start_free=distance(scene, q_now) > cfg.margin,
+            goal_free=distance(scene, sol.q) > cfg.margin,
+            clearance=clearance,
             q_goal=sol.q,
         )
