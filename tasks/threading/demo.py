@@ -107,32 +107,17 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     above_pos = pre_pos.at[2].set(jnp.maximum(pre_pos[2] + 0.05, p["lift_z"]))
 
     lift_pos = jnp.array([eef_pos[0], eef_pos[1], p["lift_z"]])
-    targets = [
-        (grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0),  # HOVER
-        (grasp, rot_grasp, -1.0),  # DESCEND
-        (grasp, rot_grasp, 1.0),  # CLOSE
-        (lift_pos, eef_rot, 1.0),  # LIFT
-        (above_pos, pre_rot, 1.0),  # ABOVE
-        (pre_pos, pre_rot, 1.0),  # PRE
-        (in_pos, in_rot, 1.0),  # INSERT
-        (in_pos, in_rot, 1.0),  # HOLD
+    pre_err = scripted.pose_error(env, state, pre_pos, pre_rot)
+    pre_reached = (pre_err[0] < 0.01) & (pre_err[1] < 0.1) & aligned
+    Ph = scripted.Phase
+    phases = [
+        Ph(grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0, 0.012, 0.1, 60),  # HOVER
+        Ph(grasp, rot_grasp, -1.0, 0.004, 0.06, 40),  # DESCEND
+        Ph(grasp, rot_grasp, 1.0, timeout=10),  # CLOSE
+        Ph(lift_pos, eef_rot, 1.0, 0.015, 1.0, 40),  # LIFT
+        Ph(above_pos, pre_rot, 1.0, 0.015, 0.1, 60),  # ABOVE
+        Ph(pre_pos, pre_rot, 1.0, timeout=80, speed=0.25, reached=pre_reached),  # PRE
+        Ph(in_pos, in_rot, 1.0, 0.0005, 0.04, 80, speed=0.2),  # INSERT
+        Ph(in_pos, in_rot, 1.0, speed=0.2),  # HOLD: held to the end
     ]
-    phase = jnp.clip(script.phase, 0, HOLD)
-    pos_t = jnp.stack([t[0] for t in targets])[phase]
-    rot_t = jnp.stack([t[1] for t in targets])[phase]
-    grip = jnp.array([t[2] for t in targets])[phase]
-    speed = jnp.where(phase >= PRE, 0.25, p["speed"])
-    speed = jnp.where(phase >= INSERT, 0.2, speed)
-    speed = jnp.where(script.pause > 0, 0.0, speed)
-    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
-    # A pause holds the arm still (zero delta) but keeps the gripper command.
-    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
-
-    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
-    tol_pos = jnp.array([0.012, 0.004, 0.0, 0.015, 0.015, 0.01, 0.0005, 0.0])[phase]
-    tol_rot = jnp.array([0.1, 0.06, 0.0, 1.0, 0.1, 0.1, 0.04, 0.0])[phase]
-    timeout = jnp.array([60, 40, 10, 40, 60, 80, 80, 10**6])[phase]
-    reached = (pos_err < tol_pos) & (rot_err < tol_rot) & (phase != CLOSE)
-    reached = jnp.where(phase == PRE, reached & aligned, reached)
-    script = scripted.advance(script, reached, timeout, max_pause=3)
-    return action, script
+    return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
