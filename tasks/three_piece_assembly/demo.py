@@ -110,62 +110,42 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     lower_2 = eef_pos + lateral_2 + jnp.array([0.0, 0.0, down_2])
     retreat_2 = eef_pos.at[2].set(table + _CLEAR + 0.1)
 
-    targets = [
-        (grasp_1.at[2].add(p["hover_dz"]), rot_g1, -1.0),  # HOVER_1
-        (grasp_1, rot_g1, -1.0),  # DESCEND_1
-        (grasp_1, rot_g1, 1.0),  # GRASP_1
-        (eef_pos.at[2].set(table + _CLEAR + 0.05), eef_rot, 1.0),  # LIFT_1
-        (above_base, rot_1_goal, 1.0),  # ABOVE_BASE
-        (align_1, rot_1_goal, 1.0),  # ALIGN_1
-        (lower_1, rot_1_goal, 1.0),  # LOWER_1
-        (eef_pos, eef_rot, -1.0),  # RELEASE_1
-        (retreat_1, eef_rot, -1.0),  # RETREAT_1
-        (grasp_2.at[2].add(p["hover_dz"]), rot_g2, -1.0),  # HOVER_2
-        (grasp_2, rot_g2, -1.0),  # DESCEND_2
-        (grasp_2, rot_g2, 1.0),  # GRASP_2
-        (eef_pos.at[2].set(table + _CLEAR + 0.08 + _KNOB_DZ), eef_rot, 1.0),  # LIFT_2
-        (eef_pos + (carry_2 - p2), rot_2_goal, 1.0),  # ABOVE_PIECE_1
-        (eef_pos + (hover_2 - p2), rot_2_goal, 1.0),  # ALIGN_2
-        (lower_2, rot_2_goal, 1.0),  # LOWER_2
-        (eef_pos, eef_rot, -1.0),  # RELEASE_2
-        (retreat_2, eef_rot, -1.0),  # RETREAT_2
-    ]
-    phase = jnp.clip(script.phase, 0, RETREAT_2)
-    pos_t = jnp.stack([t[0] for t in targets])[phase]
-    rot_t = jnp.stack([t[1] for t in targets])[phase]
-    grip = jnp.array([t[2] for t in targets])[phase]
-    slow = (phase == ALIGN_1) | (phase == ALIGN_2)
+    aligned_1 = (jnp.linalg.norm(hover_1 - p1) < 0.002) & (jnp.abs(turn_1) < 0.03)
+    aligned_2 = (jnp.linalg.norm(hover_2 - p2) < 0.0015) & (jnp.abs(turn_2) < 0.015)
+    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.03  # pads clear of the piece
     # piece_1 hangs from its ridge like a pendulum (its centre of mass 4 cm below the pads), so
     # it is carried at most at 0.6 of the full speed, or it swings in the grasp.
-    carrying_1 = (phase == LIFT_1) | (phase == ABOVE_BASE)
-    speed = jnp.where(carrying_1, jnp.minimum(p["speed"], 0.6), p["speed"])
-    speed = jnp.where(slow, 0.3, speed)
-    speed = jnp.where((phase == LOWER_1) | (phase == LOWER_2), 0.3, speed)
-    speed = jnp.where(script.pause > 0, 0.0, speed)
-    action = scripted.pose_action(env, state, pos_t, rot_t, grip, speed)
-    action = jnp.where(script.pause > 0, action.at[:6].set(0.0), action)
+    carry_speed = jnp.minimum(p["speed"], 0.6)
 
-    pos_err, rot_err = scripted.pose_error(env, state, pos_t, rot_t)
-    yaw_err_1 = jnp.abs(turn_1)
-    yaw_err_2 = jnp.abs(turn_2)
-    aligned_1 = (jnp.linalg.norm(hover_1 - p1) < 0.002) & (yaw_err_1 < 0.03)
-    hover_err_2 = jnp.linalg.norm(hover_2 - p2)
-    aligned_2 = (hover_err_2 < 0.0015) & (yaw_err_2 < 0.015)
-    # Per phase: HOVER_1 DESCEND_1 GRASP_1 LIFT_1 ABOVE_BASE ALIGN_1 LOWER_1 RELEASE_1 RETREAT_1
-    # HOVER_2 DESCEND_2 GRASP_2 LIFT_2 ABOVE_PIECE_1 ALIGN_2 LOWER_2 RELEASE_2 RETREAT_2.
-    tol_pos = jnp.array([0.01, 0.003, 0.0, 0.03, 0.01, 0.0, 0.0, 0.0, 0.02,
-                         0.01, 0.003, 0.0, 0.03, 0.01, 0.0, 0.0, 0.0, 0.0])  # fmt: skip
-    tol_rot = jnp.array([0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 1.0,
-                         0.1, 0.05, 0.0, 1.0, 0.1, 1.0, 1.0, 0.0, 0.0])  # fmt: skip
-    timeout = jnp.array([50, 30, 8, 30, 60, 50, 30, 10, 25,
-                         50, 30, 8, 30, 60, 50, 50, 10, 10**6])  # fmt: skip
-    reached = (pos_err < tol_pos[phase]) & (rot_err < tol_rot[phase])
-    reached = jnp.where(phase == ALIGN_1, aligned_1, reached)
-    reached = jnp.where(phase == LOWER_1, p1[2] <= seat_1 + 0.002, reached)
-    reached = jnp.where(phase == ALIGN_2, aligned_2, reached)
-    reached = jnp.where(phase == LOWER_2, p2[2] <= rest_2 + 0.003, reached)
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.03  # pads clear of the piece
-    reached = jnp.where((phase == RELEASE_1) | (phase == RELEASE_2), opened, reached)
-    reached = jnp.where((phase == GRASP_1) | (phase == GRASP_2), False, reached)
-    script = scripted.advance(script, reached, timeout[phase], max_pause=3)
-    return action, script
+    Ph = scripted.Phase
+    phases = [
+        Ph(grasp_1.at[2].add(p["hover_dz"]), rot_g1, -1.0, 0.01, 0.1, 50),  # HOVER_1
+        Ph(grasp_1, rot_g1, -1.0, 0.003, 0.05, 30),  # DESCEND_1
+        Ph(grasp_1, rot_g1, 1.0, timeout=8),  # GRASP_1
+        Ph(
+            eef_pos.at[2].set(table + _CLEAR + 0.05), eef_rot, 1.0, 0.03, 1.0, 30, speed=carry_speed
+        ),  # LIFT_1  # fmt: skip
+        Ph(above_base, rot_1_goal, 1.0, 0.01, 0.1, 60, speed=carry_speed),  # ABOVE_BASE
+        Ph(align_1, rot_1_goal, 1.0, timeout=50, speed=0.3, reached=aligned_1),  # ALIGN_1
+        Ph(
+            lower_1, rot_1_goal, 1.0, timeout=30, speed=0.3, reached=p1[2] <= seat_1 + 0.002
+        ),  # LOWER_1  # fmt: skip
+        Ph(eef_pos, eef_rot, -1.0, timeout=10, reached=opened),  # RELEASE_1
+        Ph(retreat_1, eef_rot, -1.0, 0.02, 1.0, 25),  # RETREAT_1
+        Ph(grasp_2.at[2].add(p["hover_dz"]), rot_g2, -1.0, 0.01, 0.1, 50),  # HOVER_2
+        Ph(grasp_2, rot_g2, -1.0, 0.003, 0.05, 30),  # DESCEND_2
+        Ph(grasp_2, rot_g2, 1.0, timeout=8),  # GRASP_2
+        Ph(
+            eef_pos.at[2].set(table + _CLEAR + 0.08 + _KNOB_DZ), eef_rot, 1.0, 0.03, 1.0, 30
+        ),  # LIFT_2  # fmt: skip
+        Ph(eef_pos + (carry_2 - p2), rot_2_goal, 1.0, 0.01, 0.1, 60),  # ABOVE_PIECE_1
+        Ph(
+            eef_pos + (hover_2 - p2), rot_2_goal, 1.0, timeout=50, speed=0.3, reached=aligned_2
+        ),  # ALIGN_2  # fmt: skip
+        Ph(
+            lower_2, rot_2_goal, 1.0, timeout=50, speed=0.3, reached=p2[2] <= rest_2 + 0.003
+        ),  # LOWER_2  # fmt: skip
+        Ph(eef_pos, eef_rot, -1.0, timeout=10, reached=opened),  # RELEASE_2
+        Ph(retreat_2, eef_rot, -1.0),  # RETREAT_2: held to the end
+    ]
+    return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
