@@ -103,8 +103,10 @@ class Planner:
 
         scene = self.checker.scene(qpos, attached)
         distance = self._distance_in
-        ends = jnp.minimum(distance(scene, q_now), distance(scene, sol.q))
-        clearance = jnp.clip(ends - 1e-3, cfg.margin - cfg.end_slack, cfg.margin)
+        d_start, d_goal = distance(scene, q_now), distance(scene, sol.q)
+        clearance = jnp.clip(
+            jnp.minimum(d_start, d_goal) - 1e-3, cfg.margin - cfg.end_slack, cfg.margin
+        )
 
         def free(q):
             return distance(scene, q) > clearance
@@ -119,8 +121,8 @@ class Planner:
             ok=sol.success & plan.success & (needed <= cfg.steps),
             ik_ok=sol.success,
             rrt_ok=plan.success,
-            start_free=distance(scene, q_now) > cfg.margin,
-            goal_free=distance(scene, sol.q) > cfg.margin,
+            start_free=d_start > cfg.margin,
+            goal_free=d_goal > cfg.margin,
             clearance=clearance,
             q_goal=sol.q,
         )
