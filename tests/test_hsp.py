@@ -188,6 +188,7 @@ def test_chunked_planning_plans_exactly_the_environments_that_need_it(setup):
             start_free=jnp.ones((), bool),
             goal_free=jnp.ones((), bool),
             clearance=jnp.asarray(0.005),
+            ends_ok=jnp.ones((), bool),
             q_goal=jnp.zeros(7),
         )
 

@@ -107,10 +107,11 @@ def test_planner_relaxes_to_an_end_inside_the_margin_but_not_to_a_deep_goal(box_
     )
     d_goal = float(dist(near.q_goal[None])[0])
     assert 0.0 < d_goal < cfg.margin and not bool(near.goal_free)
-    assert bool(near.ok)
+    assert bool(near.ok) and bool(near.ends_ok)
     np.testing.assert_allclose(float(near.clearance), d_goal - 1e-3, atol=1e-5)
     assert float(dist(near.targets).min()) > float(near.clearance)
     # Grip site at the box's centre: the fingers deep inside it.
     deep = plan(jax.random.PRNGKey(0), qpos, geometry.pose_matrix(box, down))
     assert float(dist(deep.q_goal[None])[0]) < cfg.margin - cfg.end_slack
     assert bool(deep.ik_ok) and not bool(deep.rrt_ok) and not bool(deep.ok)
+    assert not bool(deep.ends_ok)

@@ -86,8 +86,10 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
     plan_hits = np.zeros(len(task.stages()), np.int64)
-    # Why plans fail, per stage: IK, RRT, or a path longer than the connect budget.
-    fail_hits = {k: np.zeros(len(task.stages()), np.int64) for k in ("ik", "rrt", "budget")}
+    # Why plans fail, per stage: IK, RRT (rrt_end: an end too deep inside the margin), or a path
+    # longer than the connect budget.
+    reasons = ("ik", "rrt", "rrt_end", "budget")
+    fail_hits = {k: np.zeros(len(task.stages()), np.int64) for k in reasons}
     unstable_at: dict[str, int] = {}  # "stage <k> phase <p>" of the first unstable step
     done = sorted(parts.glob("batch_*.hdf5"))
     for path in done:
@@ -131,7 +133,9 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
         if extra:
             ik, rrt = np.asarray(extra["ik_ok"]), np.asarray(extra["rrt_ok"])
             long = np.asarray(extra["steps_needed"]) > config.connect_steps
+            ends = np.asarray(extra["ends_ok"])
             fails = {"ik": (~ik).sum(0), "rrt": (ik & ~rrt).sum(0),
+                     "rrt_end": (ik & ~rrt & ~ends).sum(0),
                      "budget": (ik & rrt & long).sum(0)}  # fmt: skip
         where = {}
         if extra:
@@ -176,8 +180,9 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             s.name: float(plan_hits[k] / max(stats["attempts"], 1))
             for k, s in enumerate(task.stages())
         }
-        # Share of attempts whose stage-k plan failed at IK, at RRT (IK fine), or ran over the
-        # connect budget (both fine).
+        # Share of attempts whose stage-k plan failed at IK, at RRT (IK fine; rrt_end: of those,
+        # the ones with an end deeper inside the margin than the planner's end_slack), or ran
+        # over the connect budget (both fine).
         stats["plan_failure"] = {
             why: {s.name: float(v[k] / max(stats["attempts"], 1))
                   for k, s in enumerate(task.stages())}

@@ -97,7 +97,8 @@ class SkillGen:
 
         Returns the transformed skill segment (L, 4, 4), the source index, the initiation pose
         (4, 4), per-control-step joint targets (connect_steps, 7), plan_ok (IK, RRT and time
-        budget all fine) and diagnostics (ik_ok, rrt_ok, steps_needed, start_free, goal_free).
+        budget all fine) and diagnostics (ik_ok, rrt_ok, steps_needed, start_free, goal_free,
+        ends_ok).
         """
         cfg = self.config
         ref = jnp.asarray(self.ref_bodies, jnp.int32)
@@ -117,6 +118,7 @@ class SkillGen:
             "steps_needed": plan.needed,
             "start_free": plan.start_free,
             "goal_free": plan.goal_free,
+            "ends_ok": plan.ends_ok,
         }
         return seg, s, T_init, plan.targets, plan.ok, diag
 
@@ -126,7 +128,8 @@ class SkillGen:
         Returns records (T, ...), success (T,), unstable (T,), phase (T,) (0 connect, 1 skill,
         2 holding after the skill segment ran out), stage (T,), and per stage (K,) `plan`:
         init_pose (K, 4, 4), plan_ok (IK, RRT and time budget all fine), ik_ok, rrt_ok,
-        steps_needed, start_free, goal_free; T = K * (connect_steps + longest skill segment).
+        steps_needed, start_free, goal_free, ends_ok;
+        T = K * (connect_steps + longest skill segment).
         """
         cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot
         site = robot.eef_site

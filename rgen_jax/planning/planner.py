@@ -51,6 +51,8 @@ class ConnectPlan:
     ik_ok, rrt_ok: () bool the parts of `ok`.
     start_free, goal_free: () bool whether the start / IK goal keep the full margin.
     clearance: () the clearance (m) the path was planned with (`PlannerConfig.end_slack`).
+    ends_ok: () bool both ends keep that clearance (False: an end lies deeper inside the margin
+      than `end_slack` allows, and the RRT cannot succeed).
     q_goal: (7,) the IK solution.
     """
 
@@ -62,6 +64,7 @@ class ConnectPlan:
     start_free: jax.Array
     goal_free: jax.Array
     clearance: jax.Array
+    ends_ok: jax.Array
     q_goal: jax.Array
 
 
@@ -124,5 +127,6 @@ class Planner:
             start_free=d_start > cfg.margin,
             goal_free=d_goal > cfg.margin,
             clearance=clearance,
+            ends_ok=jnp.minimum(d_start, d_goal) > clearance,
             q_goal=sol.q,
         )
