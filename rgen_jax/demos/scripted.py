@@ -107,7 +107,8 @@ class Phase(NamedTuple):
         timeout, e.g. while the gripper closes).
       timeout: control steps after which the phase ends anyway.
       speed: largest normalised arm action (None: the episode's speed).
-      reached: a test replacing the pose test (e.g. "the pod is seated").
+      reached: a test of its own (e.g. "the pod is seated"): with tolerances of 0 it alone
+        decides, otherwise the pose test must hold too (e.g. "at the pose and aligned").
     """
 
     pos: jax.Array
@@ -149,7 +150,8 @@ def run_phases(
     custom = jnp.array([ph.reached is not None for ph in phases])[phase]
     tests = jnp.stack([jnp.asarray(False if ph.reached is None else ph.reached)
                        for ph in phases])  # fmt: skip
-    reached = jnp.where(custom, tests[phase], reached)
+    posed = tol_pos > 0
+    reached = jnp.where(custom, tests[phase] & (reached | ~posed), reached)
     last = script.phase >= n - 1
     timeout = jnp.array([ph.timeout for ph in phases])[phase]
     script = advance(script, reached & ~last, jnp.where(last, 10**6, timeout), max_pause)

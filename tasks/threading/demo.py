@@ -107,8 +107,6 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     above_pos = pre_pos.at[2].set(jnp.maximum(pre_pos[2] + 0.05, p["lift_z"]))
 
     lift_pos = jnp.array([eef_pos[0], eef_pos[1], p["lift_z"]])
-    pre_err = scripted.pose_error(env, state, pre_pos, pre_rot)
-    pre_reached = (pre_err[0] < 0.01) & (pre_err[1] < 0.1) & aligned
     Ph = scripted.Phase
     phases = [
         Ph(grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0, 0.012, 0.1, 60),  # HOVER
@@ -116,7 +114,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
         Ph(grasp, rot_grasp, 1.0, timeout=10),  # CLOSE
         Ph(lift_pos, eef_rot, 1.0, 0.015, 1.0, 40),  # LIFT
         Ph(above_pos, pre_rot, 1.0, 0.015, 0.1, 60),  # ABOVE
-        Ph(pre_pos, pre_rot, 1.0, timeout=80, speed=0.25, reached=pre_reached),  # PRE
+        Ph(pre_pos, pre_rot, 1.0, 0.01, 0.1, 80, speed=0.25, reached=aligned),  # PRE
         Ph(in_pos, in_rot, 1.0, 0.0005, 0.04, 80, speed=0.2),  # INSERT
         Ph(in_pos, in_rot, 1.0, speed=0.2),  # HOLD: held to the end
     ]
