@@ -2,9 +2,9 @@
 
 1. grasp the mug by its handle from above (pads across the handle bar);
 2. carry it, turning it so the handle points out of the machine, slide it under the pod holder
-   onto the drip plate, let go; then, with the hand level and pointing into the machine (or along
-   the lid's edge from a side, where the machine stands near the robot), put the closed
-   fingertips under the lid's front edge and lift the lid along its arc to its stop;
+   onto the drip plate, let go; then, with the hand level and pointing into the machine, turned
+   45 degrees towards the robot's base, put the closed fingertips under the lid's front edge and
+   lift the lid along its arc to its stop;
 3. grasp the drawer's handle bar from above and pull the drawer out past 0.19 m;
 4. and 5. Coffee's demonstrator (`tasks/coffee/demo.py`): grasp the pod from above, seat it in
    the holder, push the lid shut.
@@ -42,8 +42,11 @@ _LID_BOTTOM_Z = 0.106 - coffee_demo._LID_HALF_THICK
 _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
 _Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _mug_phases)
 _ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
-_LID_NEAR = 0.42  # m, horizontal, from the base (D0's lid is 0.50 away; see _lid_phases)
-_LID_SIDE_X = 0.0175  # the fingertips this far from the lid's middle when lifting from a side
+# Where the lid is within _LID_NEAR (horizontal) of the base, the lifting hand turns this far from
+# the lid's inward normal towards the base (see _lid_phases). Over 8 D2 resets on the CPU (7 of
+# them near): 30 deg 3/8, 45 deg 6/8, 60 deg 6/8; straight in, or from a side when near, 3/8.
+_LID_TURN = jnp.pi / 4
+_LID_NEAR = 0.42  # m; D0's lid is 0.50 away, where a turned hand cannot reach the drawer after
 _VIA = jnp.array([-0.05, -0.05, 1.05])  # grip site, between the machine and the drawer
 # Drawer link frame (robosuite's LongDrawerObject).
 _DRAWER_BAR = jnp.array([0.0, -0.22, 0.04])
@@ -170,31 +173,37 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     eef_rot = scripted.eef_pose(env, state)[1]
     hinge = task.hinge_angle(d)
     # The hand level, fingers closed, their tips under the lid's overhanging front edge, which
-    # they lift along its arc. The hand points into the machine (along its -y), unless the lid is
-    # within _LID_NEAR of the robot's base: then the arm folds onto its joint limits (joints 4
-    # and 6, at D2) and could not reach the drawer afterwards, so the hand comes from a side,
-    # pointing along the edge (the machine's -x or +x, whichever points more away from the
-    # base). From a side at D0 the wrist ran into its limit, hence not always.
-    edge_y = coffee_demo._HINGE[1] + p["lid_r"]
-    lid_front = _machine_point(m_pos, m_rot, edge_y, 0.0)
-    radial = (lid_front - _ROBOT_BASE).at[2].set(0.0)
-    near = jnp.linalg.norm(radial) < _LID_NEAR
-    side = jnp.where(jnp.dot(m_rot[:, 0], radial) < 0, -1.0, 1.0)  # the side facing away
-    a = jnp.where(near, side * m_rot[:, 0], -m_rot[:, 1])
-    tip_x = jnp.where(near, -side * _LID_SIDE_X, 0.0)  # the tips' machine x
+    # they lift along its arc. The hand points into the machine; where the lid stands within
+    # _LID_NEAR of the robot's base (70 % of D2 resets) it turns _LID_TURN about the vertical
+    # towards the base: pointing straight in there (or along the edge from a side) folds the arm
+    # onto the limits of joints 5-7, and the lift stalls or the drawer is out of reach after.
+    a_in = -m_rot[:, 1]
+    lid_front = _machine_point(m_pos, m_rot, coffee_demo._HINGE[1] + p["lid_r"], 0.0)
+    to_base = (_ROBOT_BASE - lid_front).at[2].set(0.0)
+    turn = jnp.where(jnp.linalg.norm(to_base) < _LID_NEAR, _LID_TURN, 0.0)
+    turn = jnp.where(jnp.cross(a_in, to_base)[2] >= 0, turn, -turn)
+    a = scripted.rot_z(turn) @ a_in
+    # Turned, the leading corner of the fingertips goes deeper under the lid than their middle:
+    # the middle stays far enough out for the corner to stay within the 1.2 cm overhang.
+    depth = coffee_demo._LID_LENGTH - p["lid_r"]
+    depth = jnp.where(
+        turn == 0.0,
+        depth,
+        jnp.maximum(0.003, depth + 0.002 - _FINGER_HALF * jnp.abs(jnp.sin(turn))),
+    )
+    r = coffee_demo._LID_LENGTH - depth
     up = jnp.array([0.0, 0.0, 1.0])
     x = jnp.cross(up, a)
     x = x * jnp.where(jnp.dot(eef_rot[:, 0], x) < 0, -1.0, 1.0)
     rot_h = jnp.stack([x, jnp.cross(a, x), a], axis=1)
     tip_z = _LID_BOTTOM_Z - _FINGER_HALF - 0.0025
-    m_x = m_rot[:, 0] * tip_x
-    under = _machine_point(m_pos, m_rot, edge_y, tip_z) + m_x
+    under = _machine_point(m_pos, m_rot, coffee_demo._HINGE[1] + r, tip_z)
     out = under - 0.11 * a + 0.06 * up
     back = under - 0.09 * a
     below = -(coffee_demo._LID_HALF_THICK + _FINGER_HALF + 0.001)
     lead = jnp.minimum(hinge + 0.35, 2.3)
-    lift = coffee_demo._lid_point(m_pos, m_rot, p["lid_r"], lead, below) + m_x
-    away = under - 0.12 * a + 0.1 * up  # out in front or beside, above the closed lid's height
+    lift = coffee_demo._lid_point(m_pos, m_rot, r, lead, below)
+    away = under - 0.12 * a + 0.1 * up  # out in front, above the closed lid's height
     Ph = scripted.Phase
     return [
         Ph(out, rot_h, 1.0, 0.02, 0.2, 40),  # out in front of the lid, turning the hand level
