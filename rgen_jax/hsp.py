@@ -301,9 +301,11 @@ class HSP:
         n = h.need_plan.shape[0]
         chunk = min(self.config.plan_chunk or n, n)
         keys = jax.vmap(lambda r: jax.random.fold_in(r, 1))(h.rng)
-        attached = jax.vmap(lambda k, g: planner_lib.held_object(self.ref_bodies, k, g))(
-            h.stage, h.grip
-        )
+        attached = jax.vmap(
+            lambda k, g, d: planner_lib.held_object(
+                self.ref_bodies, k, g, self.task.references_in_hand(d)
+            )
+        )(h.stage, h.grip, s.data)
         need = h.need_plan
         count = jnp.sum(need)
         # Needing environments first (stable), padded to whole chunks with an out-of-range index.

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from mujoco import mjx
 
 from rgen_jax.sim import contacts
@@ -157,6 +158,17 @@ class Task(abc.ABC):
     def grasped(self, d: mjx.Data, obj_geoms) -> jax.Array:
         """robosuite `_check_grasp` of the Panda's two pads on `obj_geoms`."""
         return contacts.grasped(d, self._pads[0], self._pads[1], jnp.asarray(obj_geoms))
+
+    def references_in_hand(self, d: mjx.Data) -> jax.Array:
+        """(K,) bool per stage: both pads touch a geom of the stage's reference body (its own
+        geoms, not its children's): the object is held. A closed gripper alone says nothing:
+        Coffee Preparation lifts the lid with closed fingers, holding nothing."""
+        if not hasattr(self, "_ref_geoms"):
+            per = [contacts.body_geom_ids(self.model, s.reference_object) for s in self.stages()]
+            width = max(1, *(len(g) for g in per))
+            self._ref_geoms = np.stack([np.pad(g, (0, width - len(g)), constant_values=-1)
+                                        for g in per])  # fmt: skip
+        return jnp.stack([self.grasped(d, g) for g in self._ref_geoms])
 
     def make_env(self) -> Env:
         """The environment of this task and variant."""

@@ -86,6 +86,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
     stats = {"attempts": 0, "successes": 0, "unstable": 0, "kept": 0, "wall_s": 0.0}
     stage_hits = np.zeros(len(task.stages()), np.int64)
     plan_hits = np.zeros(len(task.stages()), np.int64)
+    retreat_hits = np.zeros(len(task.stages()), np.int64)  # connects that began by backing out
     # Why plans fail, per stage: IK, RRT (rrt_end: an end too deep inside the margin), or a path
     # longer than the connect budget.
     reasons = ("ik", "rrt", "rrt_end", "budget")
@@ -99,6 +100,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             stats[key] += b[key]
         stage_hits += np.asarray(b["stage_hits"], np.int64)
         plan_hits += np.asarray(b.get("plan_hits", [0] * len(plan_hits)), np.int64)
+        retreat_hits += np.asarray(b.get("plan_retreats", [0] * len(plan_hits)), np.int64)
         for k in fail_hits:
             fail_hits[k] += np.asarray(b.get("plan_failures", {}).get(k, [0] * len(plan_hits)))
         for where, n in b.get("unstable_at", {}).items():
@@ -129,6 +131,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             demos.append(demo)
         hits = _stage_hits(task, records, success).sum(axis=0)
         plans = np.asarray(extra["plan_ok"]).sum(axis=0) if extra else np.zeros_like(hits)
+        retreats = np.asarray(extra["retreated"]).sum(axis=0) if extra else np.zeros_like(hits)
         fails = {k: np.zeros_like(hits) for k in fail_hits}
         if extra:
             ik, rrt = np.asarray(extra["ik_ok"]), np.asarray(extra["rrt_ok"])
@@ -151,6 +154,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             "wall_s": wall,
             "stage_hits": hits.tolist(),
             "plan_hits": plans.tolist(),
+            "plan_retreats": retreats.tolist(),
             "plan_failures": {k: np.asarray(v).tolist() for k, v in fails.items()},
             "unstable_at": where,
         }
@@ -160,6 +164,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
             stats[key] += batch_stats[key]
         stage_hits += hits
         plan_hits += plans
+        retreat_hits += retreats
         for k in fail_hits:
             fail_hits[k] += np.asarray(fails[k], np.int64)
         for key, n in where.items():
@@ -178,6 +183,12 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
         stats["unstable_at"] = dict(sorted(unstable_at.items()))
         stats["plan_success"] = {
             s.name: float(plan_hits[k] / max(stats["attempts"], 1))
+            for k, s in enumerate(task.stages())
+        }
+        # Share of attempts whose stage-k connect began with the planner's retreat (its start
+        # too deep inside the margin).
+        stats["plan_retreat"] = {
+            s.name: float(retreat_hits[k] / max(stats["attempts"], 1))
             for k, s in enumerate(task.stages())
         }
         # Share of attempts whose stage-k plan failed at IK, at RRT (IK fine; rrt_end: of those,

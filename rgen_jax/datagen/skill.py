@@ -98,7 +98,7 @@ class SkillGen:
         Returns the transformed skill segment (L, 4, 4), the source index, the initiation pose
         (4, 4), per-control-step joint targets (connect_steps, 7), plan_ok (IK, RRT and time
         budget all fine) and diagnostics (ik_ok, rrt_ok, steps_needed, start_free, goal_free,
-        ends_ok).
+        ends_ok, retreated).
         """
         cfg = self.config
         ref = jnp.asarray(self.ref_bodies, jnp.int32)
@@ -110,7 +110,7 @@ class SkillGen:
             rng_sel, self.sources, k, T_obj, cfg.selection, cfg.nearest_k, held
         )
         T_init = seg[0]
-        attached = planner_lib.held_object(ref, k, grip)
+        attached = planner_lib.held_object(ref, k, grip, self.task.references_in_hand(d))
         plan = self.planner.plan(rng_plan, d.qpos, T_init, attached)
         diag = {
             "ik_ok": plan.ik_ok,
@@ -119,6 +119,7 @@ class SkillGen:
             "start_free": plan.start_free,
             "goal_free": plan.goal_free,
             "ends_ok": plan.ends_ok,
+            "retreated": plan.retreated,
         }
         return seg, s, T_init, plan.targets, plan.ok, diag
 
@@ -128,7 +129,7 @@ class SkillGen:
         Returns records (T, ...), success (T,), unstable (T,), phase (T,) (0 connect, 1 skill,
         2 holding after the skill segment ran out), stage (T,), and per stage (K,) `plan`:
         init_pose (K, 4, 4), plan_ok (IK, RRT and time budget all fine), ik_ok, rrt_ok,
-        steps_needed, start_free, goal_free, ends_ok;
+        steps_needed, start_free, goal_free, ends_ok, retreated;
         T = K * (connect_steps + longest skill segment).
         """
         cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot

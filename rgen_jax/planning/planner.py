@@ -30,6 +30,11 @@ class PlannerConfig:
       beside a machine, or an initiation pose over the object it is about to grasp, can sit
       inside the margin while the real geoms are apart; the path then keeps the clearance of its
       worse end (less 1 mm) instead of failing. An end deeper than this still fails the plan.
+    retreat: where the start lies deeper inside the margin than `end_slack` allows, the path
+      first backs grip_site out this far (m) along its own -z (out of a top-down grasp: up; out
+      from under a lid: back), straight in joint space, and plans on from there. A pod just
+      lifted out of a drawer (its covering spheres 2 cm into the drawer's bottom) or a hand
+      still under a lid it lifted starts there. 0 turns it off.
     ik: IK settings.
     rrt: RRT-connect settings.
     """
@@ -38,6 +43,7 @@ class PlannerConfig:
     joint_step: float = 0.08
     margin: float = 0.005
     end_slack: float = 0.02
+    retreat: float = 0.05
     ik: ik_lib.IKConfig = ik_lib.IKConfig()
     rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
 
@@ -50,6 +56,7 @@ class ConnectPlan:
     ok: () bool IK, RRT and the time budget all succeeded.
     ik_ok, rrt_ok: () bool the parts of `ok`.
     start_free, goal_free: () bool whether the start / IK goal keep the full margin.
+    retreated: () bool the path begins with the straight retreat (`PlannerConfig.retreat`).
     clearance: () the clearance (m) the path was planned with (`PlannerConfig.end_slack`).
     ends_ok: () bool both ends keep that clearance (False: an end lies deeper inside the margin
       than `end_slack` allows, and the RRT cannot succeed).
@@ -63,19 +70,30 @@ class ConnectPlan:
     rrt_ok: jax.Array
     start_free: jax.Array
     goal_free: jax.Array
+    retreated: jax.Array
     clearance: jax.Array
     ends_ok: jax.Array
     q_goal: jax.Array
 
 
-def held_object(ref_bodies: jax.Array, k: jax.Array, grip: jax.Array) -> jax.Array:
+def held_object(
+    ref_bodies: jax.Array, k: jax.Array, grip: jax.Array, in_hand: jax.Array
+) -> jax.Array:
     """Body id of the object carried into stage `k`'s connect segment, or -1.
 
-    While the gripper is closed (`grip` > 0), the previous stage's reference object travels with
-    the hand, and the planner checks it along with the arm.
+    The previous stage's reference object travels with the hand, and the planner checks it
+    along with the arm, while the gripper is closed (`grip` > 0) and both pads touch it
+    (`in_hand`, (K,) bool per stage: `Task.references_in_hand`). Closed fingers that pushed
+    something (a lid) carry nothing: taking the previous reference object (a whole coffee
+    machine) along put it 11 cm inside the mug on its drip plate and no plan could succeed.
     """
-    prev = ref_bodies[jnp.clip(k - 1, 0, ref_bodies.shape[0] - 1)]
-    return jnp.where((grip > 0) & (k > 0), prev, -1)
+    prev = jnp.clip(k - 1, 0, ref_bodies.shape[0] - 1)
+    return jnp.where((grip > 0) & (k > 0) & in_hand[prev], ref_bodies[prev], -1)
+
+
+# Largest joint change (rad) of a retreat: beyond it the IK jumped to another arm posture, and the
+# straight joint move there would sweep the arm through the scene.
+_RETREAT_JOINT_MAX = 0.5
 
 
 class Planner:
@@ -100,13 +118,28 @@ class Planner:
         `ok` reports the failure.
         """
         cfg = self.config
-        rng_ik, rng_rrt = jax.random.split(rng)
+        rng_ik, rng_back, rng_rrt = jax.random.split(rng, 3)
         q_now = qpos[self.robot.arm_qpos]
         sol = self.ik.solve(rng_ik, T_target[:3, 3], T_target[:3, :3], q_now, qpos)
 
         scene = self.checker.scene(qpos, attached)
         distance = self._distance_in
-        d_start, d_goal = distance(scene, q_now), distance(scene, sol.q)
+        d_now, d_goal = distance(scene, q_now), distance(scene, sol.q)
+
+        # A start too deep inside the margin: back straight out first, where that is a short
+        # joint move that leaves the arm less deep.
+        pos, rot = self.ik.eef_pose(q_now, qpos)
+        back = self.ik.solve(rng_back, pos - cfg.retreat * rot[:, 2], rot, q_now, qpos)
+        d_back = distance(scene, back.q)
+        retreat = (
+            (cfg.retreat > 0)
+            & (d_now <= cfg.margin - cfg.end_slack)
+            & back.success
+            & (d_back > d_now)
+            & (jnp.max(jnp.abs(back.q - q_now)) < _RETREAT_JOINT_MAX)
+        )
+        q_start = jnp.where(retreat, back.q, q_now)
+        d_start = jnp.where(retreat, d_back, d_now)
         clearance = jnp.clip(
             jnp.minimum(d_start, d_goal) - 1e-3, cfg.margin - cfg.end_slack, cfg.margin
         )
@@ -114,9 +147,11 @@ class Planner:
         def free(q):
             return distance(scene, q) > clearance
 
-        plan = rrt_lib.plan(rng_rrt, q_now, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt)
-        line = jnp.linspace(0.0, 1.0, cfg.rrt.waypoints)[:, None] * (sol.q - q_now) + q_now
+        plan = rrt_lib.plan(rng_rrt, q_start, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt)
+        line = jnp.linspace(0.0, 1.0, cfg.rrt.waypoints)[:, None] * (sol.q - q_start) + q_start
         path = jnp.where(plan.success, plan.path, line)
+        # The retreat leg (none where q_start is q_now: a zero-length first segment).
+        path = jnp.concatenate([q_now[None], path])
         targets, needed = rrt_lib.to_joint_targets(path, cfg.joint_step, cfg.steps)
         return ConnectPlan(
             targets=targets,
@@ -124,8 +159,9 @@ class Planner:
             ok=sol.success & plan.success & (needed <= cfg.steps),
             ik_ok=sol.success,
             rrt_ok=plan.success,
-            start_free=d_start > cfg.margin,
+            start_free=d_now > cfg.margin,
             goal_free=d_goal > cfg.margin,
+            retreated=retreat,
             clearance=clearance,
             ends_ok=jnp.minimum(d_start, d_goal) > clearance,
             q_goal=sol.q,
