@@ -187,6 +187,7 @@ def test_chunked_planning_plans_exactly_the_environments_that_need_it(setup):
             rrt_ok=jnp.ones((), bool),
             start_free=jnp.ones((), bool),
             goal_free=jnp.ones((), bool),
+            retreated=jnp.zeros((), bool),
             clearance=jnp.asarray(0.005),
             ends_ok=jnp.ones((), bool),
             q_goal=jnp.zeros(7),
