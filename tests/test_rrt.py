@@ -115,13 +115,13 @@ def test_planner_relaxes_to_an_end_inside_the_margin_but_not_to_a_deep_goal(box_
     assert float(dist(deep.q_goal[None])[0]) < cfg.margin - cfg.end_slack
     assert bool(deep.ik_ok) and not bool(deep.rrt_ok) and not bool(deep.ok)
     assert not bool(deep.ends_ok)
-    # From there (a start as deep: a hand still in what it just let go of) back to the reset
-    # pose: the path first backs the hand 5 cm out along its own -z (up), then plans.
+    # From there (a start as deep: a hand still in what it just let go of) to 8 cm over the box:
+    # the path first backs the hand 5 cm out along its own -z (up), then plans on.
     inside = qpos.at[planner.robot.arm_qpos].set(deep.q_goal)
-    pos0, rot0 = planner.ik.eef_pose(jnp.asarray(ctl.INIT_QPOS, jnp.float32), qpos)
-    out = plan(jax.random.PRNGKey(0), inside, geometry.pose_matrix(pos0, rot0))
+    out = plan(jax.random.PRNGKey(0), inside,
+               geometry.pose_matrix(box + jnp.array([0, 0, 0.08]), down))  # fmt: skip
     assert not bool(out.start_free) and bool(out.retreated)
     assert bool(out.ok) and bool(out.ends_ok)
     lift = jax.vmap(lambda q: planner.ik.eef_pose(q, qpos)[0])(out.targets[:3])
-    assert np.all(np.diff(np.asarray(lift[:, 2])) > 0.005), lift  # straight up first
+    assert np.all(np.diff(np.asarray(lift[:, 2])) > 0.005), lift  # straight up
     np.testing.assert_allclose(np.asarray(lift[:, :2]), np.broadcast_to(box[:2], (3, 2)), atol=0.01)
