@@ -19,8 +19,8 @@ closed lid. The wrist turn that carries the handle round is chosen when the hand
 of the two grasps 180 degrees apart and the two ways round, the ones that keep joint 7 in range
 and end it nearest _Q7_PLACED.
 
-Scripted success on the CPU: D0 4/4 (and 18 of 20 in the source collection), D2 2/6
-(docs/benchmarks.md says what fails).
+Scripted success on the CPU: D0 18 of 20 in the source collection (3/4 in
+`bench/demo_success.py` at seed 0), D2 11 of 16 (docs/benchmarks.md says what fails).
 """
 
 import jax
