@@ -88,6 +88,11 @@ class Task(abc.ABC):
         self.env_config = env_config or EnvConfig(horizon=self.horizon, cameras=self.cameras)
         self._pads = [contacts.geom_ids(self.model, (g,)) for g in PAD_GEOMS]
         self.resolve(self.model)
+        # Each stage's reference body's own geoms, padded with -1 (`references_in_hand`).
+        per = [contacts.body_geom_ids(self.model, s.reference_object) for s in self.stages()]
+        width = max(1, *(len(g) for g in per))
+        self._ref_geoms = np.stack([np.pad(g, (0, width - len(g)), constant_values=-1)
+                                    for g in per])  # fmt: skip
 
     # -- Hooks ------------------------------------------------------------------------------
 
@@ -163,11 +168,6 @@ class Task(abc.ABC):
         """(K,) bool per stage: both pads touch a geom of the stage's reference body (its own
         geoms, not its children's): the object is held. A closed gripper alone says nothing:
         Coffee Preparation lifts the lid with closed fingers, holding nothing."""
-        if not hasattr(self, "_ref_geoms"):
-            per = [contacts.body_geom_ids(self.model, s.reference_object) for s in self.stages()]
-            width = max(1, *(len(g) for g in per))
-            self._ref_geoms = np.stack([np.pad(g, (0, width - len(g)), constant_values=-1)
-                                        for g in per])  # fmt: skip
         return jnp.stack([self.grasped(d, g) for g in self._ref_geoms])
 
     def make_env(self) -> Env:

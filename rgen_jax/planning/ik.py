@@ -116,15 +116,18 @@ class IK:
         target_rot: jax.Array,
         q_init: jax.Array,
         qpos: jax.Array | None = None,
+        restarts: int | None = None,
     ) -> IKResult:
         """Arm configuration putting grip_site at (target_pos (3,), target_rot (3, 3)).
 
-        Starts from q_init and `restarts` uniform random configurations; returns the successful
-        start nearest q_init in joint space, else the one with the smallest error. `qpos`
-        (full, optional) places the other bodies (irrelevant to the arm's kinematics).
+        Starts from q_init and `restarts` (default: the config's) uniform random configurations;
+        returns the successful start nearest q_init in joint space, else the one with the
+        smallest error. `qpos` (full, optional) places the other bodies (irrelevant to the arm's
+        kinematics).
         """
         cfg = self.config
-        rand = jax.random.uniform(rng, (cfg.restarts, 7), minval=self.lower, maxval=self.upper)
+        n_rand = cfg.restarts if restarts is None else restarts
+        rand = jax.random.uniform(rng, (n_rand, 7), minval=self.lower, maxval=self.upper)
         starts = jnp.concatenate([q_init[None], rand])
         q, pe, re = jax.vmap(lambda s: self._solve_from(s, target_pos, target_rot, qpos))(starts)
         ok = (pe < cfg.pos_tol) & (re < cfg.rot_tol)

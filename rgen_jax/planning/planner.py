@@ -127,9 +127,10 @@ class Planner:
         d_now, d_goal = distance(scene, q_now), distance(scene, sol.q)
 
         # A start too deep inside the margin: back straight out first, where that is a short
-        # joint move that leaves the arm less deep.
+        # joint move that leaves the arm less deep (so IK from the start alone: a random restart
+        # could only give a far posture, which is refused).
         pos, rot = self.ik.eef_pose(q_now, qpos)
-        back = self.ik.solve(rng_back, pos - cfg.retreat * rot[:, 2], rot, q_now, qpos)
+        back = self.ik.solve(rng_back, pos - cfg.retreat * rot[:, 2], rot, q_now, qpos, restarts=0)
         d_back = distance(scene, back.q)
         retreat = (
             (cfg.retreat > 0)
