@@ -11,7 +11,7 @@ set -euo pipefail
 out=${1:?usage: demo_sweep.sh OUT_DIR [EPISODES]}
 n=${2:-512}
 mkdir -p "$out"
-export XLA_PYTHON_CLIENT_MEM_FRACTION=0.12
+export XLA_CLIENT_MEM_FRACTION=0.12
 log="$out/demo_success.jsonl"
 trap 'rm -f tasks/*/.sweep_*.xml' EXIT
 

@@ -13,7 +13,7 @@ batch=${2:-4096}
 episodes=${3:-512}
 mkdir -p "$out"
 # Eight processes: allocate on demand (a preallocated tenth of the card each ran out of memory).
-export XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}
+export XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-0.95}
 lock="$out/gpu.lock"
 log="$out/task_sim.jsonl"
 fast=(--substeps 10 --timestep 0.005)
