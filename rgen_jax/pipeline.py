@@ -92,9 +92,11 @@ PRESETS = {
         bc_steps=300,
         bc_batch=64,
         bc_lr=1e-3,
-        eval_episodes=2,
+        # One episode per variant: on a CPU a planner call costs seconds, and HSP + Replan with a
+        # model trained this briefly replans often (two episodes each took over 20 minutes).
+        eval_episodes=1,
         eval_seeds=(0,),
-        eval_batch=6,
+        eval_batch=3,
         horizon=300,  # generated Threading D0 demos take about 270 steps
         videos=1,
     ),

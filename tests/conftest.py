@@ -64,3 +64,13 @@ def scripted_signals(task, signals, keys, length=None):
         return jax.lax.scan(body, (state, script), None, length=length or task.horizon)[1]
 
     return jax.device_get(jax.jit(jax.vmap(episode))(keys))
+
+
+# The files that take longest on a 2-core CI machine go first: `--dist loadfile` hands files to
+# the two workers in collection order, so the smoke pipeline (test_train.py, most of the run)
+# starts at once on one worker while the other takes every other file, instead of starting last.
+_FIRST = ("test_train.py",)
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: item.path.name not in _FIRST)  # stable: keeps the rest in order

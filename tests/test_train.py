@@ -48,7 +48,7 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
     res = json.loads((root / "eval" / "results.json").read_text())["results"]
     assert set(res) == {"hsp_priv", "hsp", "hsp_replan"}
     for r in res.values():
-        assert 0.0 <= r["success"] <= 1.0 and r["episodes"] == 2
+        assert 0.0 <= r["success"] <= 1.0 and r["episodes"] == 1
         assert r["plans_per_episode"] >= 1.0  # every episode planned its first connect segment
     history = json.loads((root / "models" / "history.json").read_text())
     assert {"pose/grasp_needle", "skill/thread", "term/thread"} <= set(history)

@@ -30,11 +30,13 @@ class PlannerConfig:
       beside a machine, or an initiation pose over the object it is about to grasp, can sit
       inside the margin while the real geoms are apart; the path then keeps the clearance of its
       worse end (less 1 mm) instead of failing. An end deeper than this still fails the plan.
-    retreat: where the start lies deeper inside the margin than `end_slack` allows, the path
-      first backs grip_site out this far (m) along its own -z (out of a top-down grasp: up; out
-      from under a lid: back), straight in joint space, and plans on from there. A pod just
-      lifted out of a drawer (its covering spheres 2 cm into the drawer's bottom) or a hand
-      still under a lid it lifted starts there. 0 turns it off.
+    retreat: where the start lies inside the margin, the path first backs grip_site out this
+      far (m) along its own -z (out of a top-down grasp: up; out from under a lid: back),
+      straight in joint space, and plans on from there when that leaves the arm clearer. A pod
+      just lifted out of a drawer (its covering spheres 2 cm into the drawer's bottom), a hand
+      still under a lid it lifted, or fingers beside the drawer handle they pulled start there;
+      planned from the start itself, the whole path would keep only that start's clearance and
+      could push the drawer shut on its way. 0 turns it off.
     ik: IK settings.
     rrt: RRT-connect settings.
     """
@@ -126,15 +128,15 @@ class Planner:
         distance = self._distance_in
         d_now, d_goal = distance(scene, q_now), distance(scene, sol.q)
 
-        # A start too deep inside the margin: back straight out first, where that is a short
-        # joint move that leaves the arm less deep (so IK from the start alone: a random restart
-        # could only give a far posture, which is refused).
+        # A start inside the margin: back straight out first, where that is a short joint move
+        # that leaves the arm clearer (so IK from the start alone: a random restart could only
+        # give a far posture, which is refused).
         pos, rot = self.ik.eef_pose(q_now, qpos)
         back = self.ik.solve(rng_back, pos - cfg.retreat * rot[:, 2], rot, q_now, qpos, restarts=0)
         d_back = distance(scene, back.q)
         retreat = (
             (cfg.retreat > 0)
-            & (d_now <= cfg.margin - cfg.end_slack)
+            & (d_now <= cfg.margin)
             & back.success
             & (d_back > d_now)
             & (jnp.max(jnp.abs(back.q - q_now)) < _RETREAT_JOINT_MAX)
