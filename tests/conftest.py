@@ -66,9 +66,9 @@ def scripted_signals(task, signals, keys, length=None):
     return jax.device_get(jax.jit(jax.vmap(episode))(keys))
 
 
-# The files that take longest on a 2-core CI machine go first: `--dist loadfile` hands files to
-# the two workers in collection order, so the smoke pipeline (test_train.py, most of the run)
-# starts at once on one worker while the other takes every other file, instead of starting last.
+# The file that takes longest on a 2-core CI machine is collected first: `--dist loadfile` hands
+# files out in collection order, so the smoke pipeline (test_train.py, most of the run) starts
+# among the first instead of last, after every other file.
 _FIRST = ("test_train.py",)
 
 

@@ -92,7 +92,7 @@ def test_planned_arm_path_is_free_under_c_mujoco(box_model):
 def test_planner_relaxes_to_an_end_inside_the_margin_but_not_to_a_deep_goal(box_model):
     """A grasp's initiation pose may sit inside the margin of the object (conservative spheres):
     the plan then keeps that end's clearance (less 1 mm) all along; a goal deeper than
-    `end_slack` inside still fails; a start that deep first backs out (`retreat`)."""
+    `end_slack` inside still fails; a start inside the margin first backs out (`retreat`)."""
     m = box_model
     planner = planner_lib.Planner(m)
     cfg = planner.config
@@ -125,3 +125,10 @@ def test_planner_relaxes_to_an_end_inside_the_margin_but_not_to_a_deep_goal(box_
     lift = jax.vmap(lambda q: planner.ik.eef_pose(q, qpos)[0])(out.targets[:3])
     assert np.all(np.diff(np.asarray(lift[:, 2])) > 0.005), lift  # straight up
     np.testing.assert_allclose(np.asarray(lift[:, :2]), np.broadcast_to(box[:2], (3, 2)), atol=0.01)
+    # A start only just inside the margin (fingers 1-2 mm over the box) backs out too, and the
+    # rest of the path keeps the full margin instead of that start's relaxed clearance.
+    shallow = qpos.at[planner.robot.arm_qpos].set(near.q_goal)
+    up = plan(jax.random.PRNGKey(0), shallow,
+              geometry.pose_matrix(box + jnp.array([0, 0, 0.08]), down))  # fmt: skip
+    assert not bool(up.start_free) and bool(up.retreated) and bool(up.ok)
+    np.testing.assert_allclose(float(up.clearance), cfg.margin, atol=1e-6)
