@@ -13,14 +13,8 @@ out=${2:?usage: datagen_rates.sh SRC_DIR OUT_DIR [BATCH] [BATCHES]}
 batch=${3:-512}
 batches=${4:-1}
 mkdir -p "$out"
-# Jobs share the card, so none preallocates; without preallocation JAX's allocator stops at 75 % of
-# the card unless a fraction is set (a Threading skill-mode batch of 2304 ran out there on an H100).
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
-# The current name only: this JAX refuses XLA_PYTHON_CLIENT_MEM_FRACTION beside it (and falls
-# back to the CPU), so a fraction given under the old name is moved over.
-export XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}}
-unset XLA_PYTHON_CLIENT_MEM_FRACTION
-. "$(dirname "$0")/_gpu_check.sh"
+. "$(dirname "$0")/_gpu_env.sh"
+gpu_check || exit 1
 pids=()
 for task in threading coffee; do
   for mode in mimicgen skill; do

@@ -17,15 +17,9 @@ episodes=${2:?usage: table1.sh LOG_DIR EPISODES TASK[:K=V,...] ...}
 shift 2
 mkdir -p "$log"
 rm -f "$log/done"
-# Jobs share the card, so none preallocates; without preallocation JAX's allocator stops at 75 % of
-# the card unless a fraction is set (a Threading skill-mode batch of 2304 ran out there on an H100).
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
-# The current name only: this JAX refuses XLA_PYTHON_CLIENT_MEM_FRACTION beside it (and falls
-# back to the CPU), so a fraction given under the old name is moved over.
-export XLA_CLIENT_MEM_FRACTION=${XLA_CLIENT_MEM_FRACTION:-${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}}
-unset XLA_PYTHON_CLIENT_MEM_FRACTION
+. "$(dirname "$0")/_gpu_env.sh"
 # No GPU: say so where table1_poll.sh looks (LOG_DIR/*.log) and end the poll at once.
-if ! (. "$(dirname "$0")/_gpu_check.sh") >"$log/setup.log" 2>&1; then
+if ! gpu_check >"$log/setup.log" 2>&1; then
   cat "$log/setup.log" >&2
   echo 1 >"$log/done"
   exit 1
