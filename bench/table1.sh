@@ -8,7 +8,10 @@
 #
 # Each task's KEY=VALUE pairs are --set overrides for train.py (obs=state, bc_steps=5000 are
 # always set: privileged-state observations, the measured schedule); source=PATH passes
-# --source PATH (existing source demos instead of the scripted collection). Runs land in runs/<task>;
+# --source PATH (existing source demos instead of the scripted collection); after=TASK holds this
+# task back until TASK's generated dataset exists or TASK's job has ended (two generation batches'
+# peaks do not fit one 80 GB card together: Threading at 2304 and Coffee at 1536 both failed to
+# allocate, 2026-12-14). Runs land in runs/<task>;
 # a rerun skips the steps whose artifacts exist. LOG_DIR/summary.jsonl gets one line per task:
 # generation statistics, per-step wall times and the evaluation table.
 set -uo pipefail
@@ -28,13 +31,24 @@ pids=()
 for spec in "$@"; do
   task=${spec%%:*}
   sets=(--set obs=state --set bc_steps=5000)
+  after=""
   if [[ $spec == *:* ]]; then
     IFS=, read -ra kv <<<"${spec#*:}"
     for item in "${kv[@]}"; do
-      if [[ $item == source=* ]]; then sets+=(--source "${item#source=}"); else sets+=(--set "$item"); fi
+      case $item in
+        source=*) sets+=(--source "${item#source=}") ;;
+        after=*) after=${item#after=} ;;
+        *) sets+=(--set "$item") ;;
+      esac
     done
   fi
   (
+    if [[ -n $after ]]; then
+      echo "[table1] $task waits for $after's generation"
+      until [[ -e runs/$after/generated.hdf5 ]] || grep -qs "^\[table1\] $after rc=" "$log/$after.log"; do
+        sleep 5
+      done
+    fi
     t0=$SECONDS
     python3 train.py --task "$task" --steps source,generate,train "${sets[@]}" &&
       t1=$SECONDS &&
