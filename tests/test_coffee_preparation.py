@@ -184,3 +184,41 @@ def test_scripted_demo_does_the_five_stages_in_order():
     first = flags.argmax(axis=0)
     assert np.all(np.diff(first) > 0), f"stages out of order: first steps {first}"
     assert not unstable.any()
+
+
+def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
+    """The demonstrator's first phases (tasks/coffee_preparation/demo.py `_rim_phases`): with the
+    handle within a downward hand's reach they are skipped in the first step (`Phase.skip`),
+    which then acts exactly as the mug hover does; with the mug at D2's far edge and its handle
+    pointing away (0.89 m from the base) the hand heads for the cup's near wall, fingers open."""
+    from tasks.coffee_preparation import demo  # noqa: PLC0415
+
+    task = tasks.make("coffee_preparation", "D0", env_config=EnvConfig(cameras=()))
+    env = task.make_env()
+    init_script, script_step = task.demonstrator()
+    mug = task.free_joint_qpos("mug")
+    mug_z = prep.TABLE_Z - prep.MUG_BOTTOM
+    n_rim = 6  # the mug hover is the first phase after them
+
+    @jax.jit
+    def first_step(mug_q, phase):
+        state = env.reset(jax.random.PRNGKey(0))
+        qpos = state.data.qpos.at[mug : mug + 7].set(mug_q)
+        state = state.replace(data=mjx.forward(env.mjx_model, state.data.replace(qpos=qpos)))
+        script = init_script(jax.random.PRNGKey(1)).replace(phase=jnp.int32(phase))
+        return script_step(env, script, state)
+
+    # Mug at (0, 0.1), handle along +y: 0.58 m from the base.
+    near = jnp.asarray([0.0, 0.1, mug_z, 1.0, 0.0, 0.0, 0.0])
+    action, script = first_step(near, 0)
+    hover_action, hover_script = first_step(near, n_rim)
+    assert int(script.phase) == n_rim == int(hover_script.phase)
+    np.testing.assert_allclose(action, hover_action, atol=1e-6)
+
+    # Mug at x 0.2875 (D2's edge), yaw -90 deg: the handle along +x, at x 0.328.
+    far = jnp.asarray([0.2875, 0.0, mug_z, *_quat([0, 0, 1], -math.pi / 2)])
+    handle_r = 0.2875 + demo._HANDLE_BAR_Y + 0.56
+    assert handle_r > demo._REACH_DOWN
+    action, script = first_step(far, 0)
+    assert int(script.phase) == 0
+    assert action[0] > 0.1 and action[6] < 0  # out along +x, towards the near wall; fingers open

@@ -109,6 +109,8 @@ class Phase(NamedTuple):
       speed: largest normalised arm action (None: the episode's speed).
       reached: a test of its own (e.g. "the pod is seated"): with tolerances of 0 it alone
         decides, otherwise the pose test must hold too (e.g. "at the pose and aligned").
+      skip: while true, the phase is passed over: each step, the run moves on from the current
+        phase past every phase to skip before it acts (a branch taken only in some episodes).
     """
 
     pos: jax.Array
@@ -119,6 +121,7 @@ class Phase(NamedTuple):
     timeout: int = 50
     speed: float | None = None
     reached: jax.Array | None = None
+    skip: jax.Array | None = None
 
 
 def run_phases(
@@ -131,8 +134,13 @@ def run_phases(
 ) -> tuple[jax.Array, ScriptState]:
     """One control step through a list of phases: act towards the current phase's target (no arm
     motion while paused) and advance when it is reached or times out. The last phase holds its
-    target for the rest of the episode. Returns (action (7,), next ScriptState)."""
+    target for the rest of the episode. Phases to skip from the current one on are passed over
+    first. Returns (action (7,), next ScriptState)."""
     n = len(phases)
+    skips = jnp.stack([jnp.asarray(False if ph.skip is None else ph.skip) for ph in phases])
+    active = (jnp.arange(n) >= script.phase) & ~skips
+    first = jnp.where(active.any(), jnp.argmax(active), n - 1)
+    script = script.replace(phase=first, t=jnp.where(first != script.phase, 0, script.t))
     phase = jnp.clip(script.phase, 0, n - 1)
     pos_t = jnp.stack([jnp.asarray(ph.pos) for ph in phases])[phase]
     rot_t = jnp.stack([jnp.asarray(ph.rot) for ph in phases])[phase]

@@ -1,6 +1,7 @@
 """Scripted Coffee Preparation demonstrator, one phase list through the five stages:
 
-1. grasp the mug by its handle from above (pads across the handle bar);
+1. grasp the mug by its handle from above (pads across the handle bar); a mug whose handle is
+   out of a downward hand's reach (D2's far edge) is first slid closer, pinched by its near wall;
 2. carry it, turning it so the handle points out of the machine, slide it under the pod holder
    onto the drip plate, let go; then, with the hand level and pointing into the machine, turned
    45 degrees towards the robot's base, put the closed fingertips under the lid's front edge and
@@ -29,6 +30,7 @@ import jax.numpy as jnp
 from rgen_jax.demos import scripted
 from rgen_jax.sim.env import Env, State
 from tasks.coffee import demo as coffee_demo
+from tasks.coffee_preparation import task as task_lib
 
 # Mug frame (tasks/coffee_preparation/make_scene.py).
 _MUG_AXIS_Y = -0.0225  # the mug body's axis
@@ -42,6 +44,17 @@ _LID_BOTTOM_Z = 0.106 - coffee_demo._LID_HALF_THICK
 _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
 _Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _mug_phases)
 _ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
+_MUG_TOP = 0.0418  # mug frame (make_scene.MUG_Z)
+# Where the mug's handle is farther than _REACH_DOWN from the base (about 11 % of D2 resets: mug x
+# up to 0.2875 plus the handle's 6.3 cm; D0's farthest handle, 0.81 m, is still grasped), the hand
+# first pinches the cup's near wall from above, slides the mug towards the base until the handle
+# is within _DRAGGED, and lets go. Closed fingers dragging from inside the cup tipped it over (the
+# pull acts at the rim), and a pinch with the hand tilted out (which reaches 6 cm farther) lifted
+# and tilted the mug about the pinch (CPU traces, D2 key 11).
+_REACH_DOWN = 0.815  # D0 never passes it (its farthest handle: 0.811 m)
+_DRAGGED = 0.74
+_WALL_R = 0.0325  # the wall's middle, from the cup's axis (make_scene: 3.5 cm out, 5 mm thick)
+_RIM_GRIP_DEPTH = 0.012  # grip site under the rim
 # Where the lid is within _LID_NEAR (horizontal) of the base, the lifting hand turns this far from
 # the lid's inward normal towards the base (see _lid_phases). Over 8 D2 resets on the CPU (7 of
 # them near): 30 deg 3/8, 45 deg 6/8, 60 deg 6/8; straight in, or from a side when near, 3/8.
@@ -58,7 +71,7 @@ _DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
-N_PHASES = 9 + 5 + 8 + 13  # mug, lid, drawer, then Coffee's pod phases
+N_PHASES = 6 + 9 + 5 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -90,6 +103,49 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
 
 def _machine_point(machine_pos, machine_rot, y, z):
     return machine_pos + machine_rot @ jnp.array([0.0, y, z])
+
+
+def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
+    """Bring a mug whose handle is out of a downward hand's reach closer: pinch the cup's near
+    wall from above, slide the mug towards the base (3 mm over the table) until the
+    handle is within _DRAGGED, and let go. Every phase is skipped (`Phase.skip`) where there is
+    nothing to do: the handle within reach, the hand not at the wall, or above the rim."""
+    d = state.data
+    mug = d.xpos[task.mug_body]
+    rot_u = d.xmat[task.mug_body].reshape(3, 3)
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
+    handle = mug + rot_u @ jnp.array([0.0, _HANDLE_BAR_Y, _HANDLE_GRIP_Z])
+    reach = jnp.linalg.norm(handle[:2] - _ROBOT_BASE[:2])
+    far = reach > _REACH_DOWN
+    axis = mug + rot_u @ jnp.array([0.0, _MUG_AXIS_Y, 0.0])
+    out = axis[:2] - _ROBOT_BASE[:2]
+    heading = jnp.arctan2(out[1], out[0])
+    inwards = -jnp.array([jnp.cos(heading), jnp.sin(heading), 0.0])
+    hand_yaw = scripted.yaw_of(eef_rot)
+    q7 = d.qpos[env.robot.arm_qpos[6]]
+    yaw = hand_yaw + scripted.wrist_turn(heading - hand_yaw, jnp.pi, q7)
+    rot = scripted.top_down_yaw(yaw)  # pads across the wall
+    rim = mug[2] + _MUG_TOP
+    wall = (axis + _WALL_R * inwards).at[2].set(rim - _RIM_GRIP_DEPTH)  # pinched here
+    above = wall.at[2].add(0.05)
+    at_wall = jnp.linalg.norm(eef_pos - wall) < 0.02  # holding it (or about to)
+    rest_z = task_lib.TABLE_Z - _MUG_BOTTOM
+    # Slid, just clear of the table: lifted by its wall, the mug swings about the pinch.
+    carried = (mug + 0.05 * inwards).at[2].set(rest_z + 0.003)
+    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
+    Ph = scripted.Phase
+    return [
+        Ph(above, rot, -1.0, 0.01, 0.15, 80, skip=~far),  # over the wall
+        Ph(wall, rot, -1.0, 0.006, 0.15, 20, speed=0.5, skip=~far),  # fingers either side of it
+        Ph(wall, rot, 1.0, timeout=8, skip=~far),  # pinch
+        Ph(eef_pos + carried - mug, rot, 1.0, timeout=120, speed=0.5,
+           reached=reach < _DRAGGED, skip=~at_wall),  # slide in
+        Ph(eef_pos, eef_rot, -1.0, timeout=15, reached=opened, skip=~at_wall),  # let go
+        # Up, out of the cup, and high enough that the open fingers pass over the rim on the way
+        # to the handle (they tipped the mug from 4 cm).
+        Ph(eef_pos.at[2].set(rim + 0.08), eef_rot, -1.0, 0.01, 1.0, 30,
+           skip=eef_pos[2] > rim + 0.07),
+    ]  # fmt: skip
 
 
 def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
@@ -250,7 +306,8 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     """One control step of the demonstrator: (action (7,), next ScriptState)."""
     p = script.params
     phases = (
-        _mug_phases(task, env, state, p)
+        _rim_phases(task, env, state, p)
+        + _mug_phases(task, env, state, p)
         + _lid_phases(task, env, state, p)
         + _drawer_phases(task, env, state, p)
         + coffee_demo.pod_phases(task, env, state, p, prefer_axis=_POD_PADS)
