@@ -45,7 +45,7 @@ _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axi
 _Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _mug_phases)
 _ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
 _MUG_TOP = 0.0418  # mug frame (make_scene.MUG_Z)
-# Where the mug's handle is farther than _REACH_DOWN from the base (about 11 % of D2 resets: mug x
+# Where the mug's handle is farther than _REACH_DOWN from the base (about 10 % of D2 resets: mug x
 # up to 0.2875 plus the handle's 6.3 cm; D0's farthest handle, 0.81 m, is still grasped), the hand
 # first pinches the cup's near wall from above, slides the mug towards the base until the handle
 # is within _DRAGGED, and lets go. Closed fingers dragging from inside the cup tipped it over (the
