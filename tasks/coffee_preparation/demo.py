@@ -135,7 +135,7 @@ def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
     opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
     Ph = scripted.Phase
     return [
-        Ph(above, rot, -1.0, 0.01, 0.15, 80, skip=~far),  # over the wall
+        Ph(above, rot, -1.0, 0.01, 0.15, 50, skip=~far),  # over the wall
         Ph(wall, rot, -1.0, 0.006, 0.15, 20, speed=0.5, skip=~far),  # fingers either side of it
         Ph(wall, rot, 1.0, timeout=8, skip=~far),  # pinch
         Ph(eef_pos + carried - mug, rot, 1.0, timeout=120, speed=0.5,
