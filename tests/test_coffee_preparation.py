@@ -217,7 +217,7 @@ def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
 
     # Mug at x 0.2875 (D2's edge), yaw -90 deg: the handle along +x, at x 0.328.
     far = jnp.asarray([0.2875, 0.0, mug_z, *_quat([0, 0, 1], -math.pi / 2)])
-    handle_r = 0.2875 + demo._HANDLE_BAR_Y + 0.56
+    handle_r = 0.2875 + demo._HANDLE_BAR_Y - float(demo._ROBOT_BASE[0])
     assert handle_r > demo._REACH_DOWN
     action, script = first_step(far, 0)
     assert int(script.phase) == 0

@@ -141,7 +141,7 @@ def run_phases(
     active = (jnp.arange(n) >= script.phase) & ~skips
     first = jnp.where(active.any(), jnp.argmax(active), n - 1)
     script = script.replace(phase=first, t=jnp.where(first != script.phase, 0, script.t))
-    phase = jnp.clip(script.phase, 0, n - 1)
+    phase = first  # in [0, n - 1]
     pos_t = jnp.stack([jnp.asarray(ph.pos) for ph in phases])[phase]
     rot_t = jnp.stack([jnp.asarray(ph.rot) for ph in phases])[phase]
     grip = jnp.array([ph.grip for ph in phases], jnp.float32)[phase]
