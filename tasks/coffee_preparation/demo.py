@@ -55,6 +55,7 @@ _REACH_DOWN = 0.815  # D0 never passes it (its farthest handle: 0.811 m)
 _DRAGGED = 0.74
 _WALL_R = 0.0325  # the wall's middle, from the cup's axis (make_scene: 3.5 cm out, 5 mm thick)
 _RIM_GRIP_DEPTH = 0.012  # grip site under the rim
+_OVER_CUP = 0.05  # grip site within this of the cup's axis: over the cup (its wall ends at 3.5 cm)
 # Where the lid is within _LID_NEAR (horizontal) of the base, the lifting hand turns this far from
 # the lid's inward normal towards the base (see _lid_phases). Over 8 D2 resets on the CPU (7 of
 # them near): 30 deg 3/8, 45 deg 6/8, 60 deg 6/8; straight in, or from a side when near, 3/8.
@@ -71,7 +72,7 @@ _DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
-N_PHASES = 6 + 9 + 5 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
+N_PHASES = 7 + 9 + 5 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -108,8 +109,9 @@ def _machine_point(machine_pos, machine_rot, y, z):
 def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
     """Bring a mug whose handle is out of a downward hand's reach closer: pinch the cup's near
     wall from above, slide the mug towards the base (3 mm over the table) until the
-    handle is within _DRAGGED, and let go. Every phase is skipped (`Phase.skip`) where there is
-    nothing to do: the handle within reach, the hand not at the wall, or above the rim."""
+    handle is within _DRAGGED, let go, rise over the rim and move over the handle at that height.
+    Every phase is skipped (`Phase.skip`) where there is nothing to do: the handle within reach,
+    the hand not at the wall, above the rim, or not over the cup."""
     d = state.data
     mug = d.xpos[task.mug_body]
     rot_u = d.xmat[task.mug_body].reshape(3, 3)
@@ -145,6 +147,10 @@ def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
         # to the handle (they tipped the mug from 4 cm).
         Ph(eef_pos.at[2].set(rim + 0.08), eef_rot, -1.0, 0.01, 1.0, 30,
            skip=eef_pos[2] > rim + 0.07),
+        # Over to the handle at that height: the mug hover's straight line descends as it goes,
+        # and from over the near wall it swept the fingers through the far wall (D2 key 21).
+        Ph(handle.at[2].set(jnp.maximum(eef_pos[2], rim + 0.07)), eef_rot, -1.0, 0.01, 1.0, 40,
+           skip=jnp.linalg.norm(eef_pos[:2] - axis[:2]) > _OVER_CUP),
     ]  # fmt: skip
 
 
