@@ -61,6 +61,9 @@ _OVER_CUP = 0.05  # grip site within this of the cup's axis: over the cup (its w
 # them near): 30 deg 3/8, 45 deg 6/8, 60 deg 6/8; straight in, or from a side when near, 3/8.
 _LID_TURN = jnp.pi / 4
 _LID_NEAR = 0.42  # m; D0's lid is 0.50 away, where a turned hand cannot reach the drawer after
+# Over the open lid's edge, above its hinge: the lid is 8.8 cm long and stops at 120 degrees
+# (its edge 7.6 cm up); from here the line down to `away` passes 6 cm over that edge.
+_OVER_EDGE_Z = 0.15
 _VIA = jnp.array([-0.05, -0.05, 1.05])  # grip site, between the machine and the drawer
 # Drawer link frame (robosuite's LongDrawerObject).
 _DRAWER_BAR = jnp.array([0.0, -0.22, 0.04])
@@ -72,7 +75,7 @@ _DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
-N_PHASES = 7 + 9 + 5 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
+N_PHASES = 7 + 9 + 6 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -266,12 +269,21 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     lead = jnp.minimum(hinge + 0.35, 2.3)
     lift = coffee_demo._lid_point(m_pos, m_rot, r, lead, below)
     away = under - 0.12 * a + 0.1 * up  # out in front, above the closed lid's height
+    # The lift can end with the fingertips beyond the open lid's edge, over the tower (the lid is
+    # flung to its stop and the hand follows); the way down to `away` then hooked the edge and
+    # slammed the lid shut (D2, seed 1 episode 2). So first straight up, well above the edge
+    # (the folded arm does not bring the hand forward there: aimed forward, it rose and went
+    # farther back); skipped where the fingertips are in front of the hinge already.
+    eef_m = m_rot.T @ (scripted.eef_pose(env, state)[0] - m_pos)
+    hinge_y, hinge_z = coffee_demo._HINGE[1], coffee_demo._HINGE[2]
+    over_edge = m_pos + m_rot @ eef_m.at[2].set(jnp.maximum(eef_m[2], hinge_z + _OVER_EDGE_Z))
     Ph = scripted.Phase
     return [
         Ph(out, rot_h, 1.0, 0.02, 0.2, 40),  # out in front of the lid, turning the hand level
         Ph(back, rot_h, 1.0, 0.015, 0.15, 40),  # down, below the lid's edge
         Ph(under, rot_h, 1.0, 0.003, 0.1, 40, speed=0.4),  # fingertips under the edge
         Ph(lift, rot_h, 1.0, timeout=100, speed=0.5, reached=hinge > 2.085),  # lift to the stop
+        Ph(over_edge, rot_h, 1.0, 0.02, 1.0, 25, skip=eef_m[1] > hinge_y),  # up, off the lid
         Ph(away, rot_h, 1.0, 0.03, 1.0, 30),  # back out
     ]
 
