@@ -96,7 +96,7 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
         # Mug, lid and drawer.
         "handle_dy": u(6, -0.002, 0.002),
         "handle_dz": u(7, -0.003, 0.003),
-        "mug_hover_dz": u(8, 0.03, 0.06),
+        "mug_hover_dz": u(8, 0.06, 0.09),  # fingertips over the rim (0.03: through it)
         "mug_release_dz": u(9, 0.001, 0.003),
         "lid_r": u(10, 0.079, 0.083),
         "pull": u(11, 0.0, 0.005),
