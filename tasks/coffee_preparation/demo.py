@@ -20,8 +20,8 @@ closed lid. The wrist turn that carries the handle round is chosen when the hand
 of the two grasps 180 degrees apart and the two ways round, the ones that keep joint 7 in range
 and end it nearest _Q7_PLACED.
 
-Scripted success on the CPU: D0 18 of 20 in the source collection (3/4 in
-`bench/demo_success.py` at seed 0), D2 11 of 16 (docs/benchmarks.md says what fails).
+Scripted success on the CPU (`bench/demo_success.py`, 8 episodes per seed, 2026-12-16): D0 8/8
+at seed 0, D2 7/8 at seed 1 and 6/8 at seed 2 (docs/benchmarks.md says what fails).
 """
 
 import jax
