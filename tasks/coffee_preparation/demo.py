@@ -235,7 +235,7 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     d = state.data
     m_pos = d.xpos[task.machine_body]
     m_rot = d.xmat[task.machine_body].reshape(3, 3)
-    eef_rot = scripted.eef_pose(env, state)[1]
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
     hinge = task.hinge_angle(d)
     # The hand level, fingers closed, their tips under the lid's overhanging front edge, which
     # they lift along its arc. The hand points into the machine; where the lid stands within
@@ -274,7 +274,7 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     # slammed the lid shut (D2, seed 1 episode 2). So first straight up, well above the edge
     # (the folded arm does not bring the hand forward there: aimed forward, it rose and went
     # farther back); skipped where the fingertips are in front of the hinge already.
-    eef_m = m_rot.T @ (scripted.eef_pose(env, state)[0] - m_pos)
+    eef_m = m_rot.T @ (eef_pos - m_pos)
     hinge_y, hinge_z = coffee_demo._HINGE[1], coffee_demo._HINGE[2]
     over_edge = m_pos + m_rot @ eef_m.at[2].set(jnp.maximum(eef_m[2], hinge_z + _OVER_EDGE_Z))
     Ph = scripted.Phase
