@@ -198,7 +198,7 @@ def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
     init_script, script_step = task.demonstrator()
     mug = task.free_joint_qpos("mug")
     mug_z = prep.TABLE_Z - prep.MUG_BOTTOM
-    n_rim = 7  # the mug hover is the first phase after them
+    n_rim = demo.N_RIM_PHASES  # the mug hover is the first phase after them
 
     @jax.jit
     def first_step(mug_q, phase):

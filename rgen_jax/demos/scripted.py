@@ -43,6 +43,12 @@ def eef_pose(env: Env, state: State) -> tuple[jax.Array, jax.Array]:
     return d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
 
 
+def fingers_open(env: Env, state: State, gap: float) -> jax.Array:
+    """Whether both fingers stand open wider than `gap` (m, each finger's joint): a release is
+    done, the pads clear of what they held."""
+    return jnp.min(jnp.abs(state.data.qpos[env.robot.finger_qpos])) > gap
+
+
 def top_down_rotation(finger_axis: jax.Array, prefer_x: jax.Array | None = None) -> jax.Array:
     """grip_site rotation pointing straight down with the pads closing along `finger_axis`.
 

@@ -111,7 +111,7 @@ def pod_phases(task, env: Env, state: State, p: dict, prefer_axis=None) -> list[
     push_pos = _lid_point(machine_pos, machine_rot, p["push_r"], lead, _LID_HALF_THICK + 0.004)
     press_pos = _lid_point(machine_pos, machine_rot, p["push_r"], -0.03, _LID_HALF_THICK + 0.004)
     retreat_pos = jnp.array([eef_pos[0], eef_pos[1], holder_top + 0.12])
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.025  # pads clear of the pod
+    opened = scripted.fingers_open(env, state, 0.025)  # pads clear of the pod
 
     Ph = scripted.Phase
     return [

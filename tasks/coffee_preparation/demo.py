@@ -75,7 +75,8 @@ _DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
-N_PHASES = 7 + 9 + 6 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
+N_RIM_PHASES = 7  # the far mug's; the mug hover follows them
+N_PHASES = N_RIM_PHASES + 9 + 6 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -137,7 +138,7 @@ def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
     rest_z = task_lib.TABLE_Z - _MUG_BOTTOM
     # Slid, just clear of the table: lifted by its wall, the mug swings about the pinch.
     carried = (mug + 0.05 * inwards).at[2].set(rest_z + 0.003)
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
+    opened = scripted.fingers_open(env, state, 0.02)
     Ph = scripted.Phase
     return [
         Ph(above, rot, -1.0, 0.01, 0.15, 50, skip=~far),  # over the wall
@@ -211,7 +212,7 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
     rest = mug_at(_MUG_ON_PLATE_Y, p["mug_release_dz"])
     lift_z = pre[2] + 0.03  # mug bottom 6 cm over the plate
     yaw_ok = jnp.abs(turn) < 0.05
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
+    opened = scripted.fingers_open(env, state, 0.02)
     up = eef_pos.at[2].set(m_pos[2] + _LID_BOTTOM_Z + 0.06)
 
     Ph = scripted.Phase
@@ -299,7 +300,7 @@ def _drawer_phases(task, env, state, p) -> list[scripted.Phase]:
     q = task.drawer_position(d)
     target = _DRAWER_TARGET - p["pull"]
     pull = eef_pos + rot_l[:, 1] * (target - q)  # opening is the link's -y
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.02
+    opened = scripted.fingers_open(env, state, 0.02)
     pod = d.xpos[task.pod_body]
     over_pod = pod.at[2].set(bar[2] + 0.1)
     rot_pod = scripted.top_down_rotation(_POD_PADS, prefer_x=eef_rot[:, 0])

@@ -59,7 +59,7 @@ def _nut_phases(task, env, state, p, kind: str) -> list[scripted.Phase]:
     lateral = (peg - nut).at[2].set(0.0)
     centred = jnp.linalg.norm(lateral) < 0.003
     down = jnp.where(centred, jnp.clip(TABLE_Z + 0.02 - nut[2], -0.015, 0.0), 0.0)
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.03  # pads clear of the handle
+    opened = scripted.fingers_open(env, state, 0.03)  # pads clear of the handle
     carrying = jnp.minimum(p["speed"], 0.7)
     Ph = scripted.Phase
     return [

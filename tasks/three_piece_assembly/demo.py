@@ -112,7 +112,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
 
     aligned_1 = (jnp.linalg.norm(hover_1 - p1) < 0.002) & (jnp.abs(turn_1) < 0.03)
     aligned_2 = (jnp.linalg.norm(hover_2 - p2) < 0.0015) & (jnp.abs(turn_2) < 0.015)
-    opened = jnp.min(jnp.abs(d.qpos[env.robot.finger_qpos])) > 0.03  # pads clear of the piece
+    opened = scripted.fingers_open(env, state, 0.03)  # pads clear of the piece
     # piece_1 hangs from its ridge like a pendulum (its centre of mass 4 cm below the pads), so
     # it is carried at most at 0.6 of the full speed, or it swings in the grasp.
     carry_speed = jnp.minimum(p["speed"], 0.6)
