@@ -186,11 +186,14 @@ def test_scripted_demo_does_the_five_stages_in_order():
     assert not unstable.any()
 
 
-def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
-    """The demonstrator's first phases (tasks/coffee_preparation/demo.py `_rim_phases`): with the
-    handle within a downward hand's reach they are skipped in the first step (`Phase.skip`),
-    which then acts exactly as the mug hover does; with the mug at D2's far edge and its handle
-    pointing away (0.89 m from the base) the hand heads for the cup's near wall, fingers open."""
+def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_otherwise():
+    """The demonstrator's branches (tasks/coffee_preparation/demo.py), seen in the first step.
+    A mug whose handle is within a downward hand's reach and points away from the base skips
+    `_rim_phases` and the turn on the table (`Phase.skip`) within that step, which then acts
+    exactly as the mug hover does. With the mug at D2's far edge and its handle pointing away
+    (0.89 m from the base), the hand heads for the cup's near wall, fingers open. With the handle
+    pointing back at the base (D0's machine; mug yaw 105-150 degrees here), neither grasp keeps
+    joint 7 in range for both the grasp and the carry: the mug is turned on the table first."""
     from tasks.coffee_preparation import demo  # noqa: PLC0415
 
     task = tasks.make("coffee_preparation", "D0", env_config=EnvConfig(cameras=()))
@@ -198,7 +201,8 @@ def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
     init_script, script_step = task.demonstrator()
     mug = task.free_joint_qpos("mug")
     mug_z = prep.TABLE_Z - prep.MUG_BOTTOM
-    n_rim = demo.N_RIM_PHASES  # the mug hover is the first phase after them
+    n_rim = demo.N_RIM_PHASES  # the turn on the table follows them, then the mug hover
+    hover = n_rim + demo.N_TURN_PHASES
 
     @jax.jit
     def first_step(mug_q, phase):
@@ -211,8 +215,8 @@ def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
     # Mug at (0, 0.1), handle along +y: 0.58 m from the base.
     near = jnp.asarray([0.0, 0.1, mug_z, 1.0, 0.0, 0.0, 0.0])
     action, script = first_step(near, 0)
-    hover_action, hover_script = first_step(near, n_rim)
-    assert int(script.phase) == n_rim == int(hover_script.phase)
+    hover_action, hover_script = first_step(near, hover)
+    assert int(script.phase) == hover == int(hover_script.phase)
     np.testing.assert_allclose(action, hover_action, atol=1e-6)
 
     # Mug at x 0.2875 (D2's edge), yaw -90 deg: the handle along +x, at x 0.328.
@@ -222,3 +226,13 @@ def test_far_mug_is_first_slid_in_and_a_near_one_skips_that():
     action, script = first_step(far, 0)
     assert int(script.phase) == 0
     assert action[0] > 0.1 and action[6] < 0  # out along +x, towards the near wall; fingers open
+
+    # Mug at (0.1, 0.1): yaw 135 deg turns it on the table first, yaw 0 does not.
+    facing = jnp.asarray([0.1, 0.1, mug_z, *_quat([0, 0, 1], math.radians(135))])
+    _, script = first_step(facing, 0)
+    assert int(script.phase) == n_rim and float(script.params["mug_turn"]) == 1.0
+    # From joint 7 at 0.77 (the reset) the grasp in range is taken and the mug turned until joint 7
+    # stands at -pi/2, from where the other grasp lies at +pi/2, inside the range.
+    assert float(script.params["mug_q7_goal"]) == pytest.approx(-math.pi / 2)
+    _, script = first_step(near, 0)
+    assert int(script.phase) == hover and float(script.params["mug_turn"]) == 0.0

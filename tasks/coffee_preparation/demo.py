@@ -42,7 +42,9 @@ _PLATE_TOP_Z = -0.1005
 _MUG_ON_PLATE_Y = 0.115  # mug axis on the plate (plate y 0.05 to 0.15, tower face at 0.05)
 _LID_BOTTOM_Z = 0.106 - coffee_demo._LID_HALF_THICK
 _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
-_Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _mug_phases)
+_Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _carry_turn)
+_Q7_CARRIED = (-2.4, 1.2)  # joint 7 where the carry ends (see _carry_turn)
+_Q7_GRASP = 2.8  # joint 7 at a handle grasp stays within this (the hover stalled at 2.90)
 _ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
 _MUG_TOP = 0.0418  # mug frame (make_scene.MUG_Z)
 # Where the mug's handle is farther than _REACH_DOWN from the base (about 10 % of D2 resets: mug x
@@ -75,8 +77,9 @@ _DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
-N_RIM_PHASES = 7  # the far mug's; the mug hover follows them
-N_PHASES = N_RIM_PHASES + 9 + 6 + 8 + 13  # far mug, mug, lid, drawer, then Coffee's pod phases
+N_RIM_PHASES = 7  # the far mug's; the turn on the table follows them
+N_TURN_PHASES = 8  # the mug turned on the table; the mug hover follows them
+N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 9 + 6 + 8 + 13  # ... mug, lid, drawer, Coffee's pod
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -101,6 +104,10 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
         "mug_release_dz": u(9, 0.001, 0.003),
         "lid_r": u(10, 0.079, 0.083),
         "pull": u(11, 0.0, 0.005),
+        # The mug grasp, latched from `_mug_choice` when the mug phases start.
+        "mug_offset": jnp.zeros(()),
+        "mug_turn": jnp.zeros(()),
+        "mug_q7_goal": jnp.zeros(()),
     }
     zero = jnp.zeros((), jnp.int32)
     return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[12])
@@ -158,6 +165,67 @@ def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
     ]  # fmt: skip
 
 
+def _mug_choice(task, env, state) -> dict[str, jax.Array]:
+    """Which of the two handle grasps (pads across the bar, 180 degrees apart) to take, and whether
+    the mug must first be turned on the table; latched into `ScriptState.params` when the mug
+    phases start (see `script_step`), since re-evaluated each step the choice flipped mid-turn.
+
+    A grasp leaves joint 7 (-1 rad per rad of hand yaw) within _Q7_GRASP (at its limit the hover
+    stalled, D2 seed 1 episode 4), and of those the one whose carrying turn ends joint 7 nearest
+    _Q7_PLACED is taken. The final hand yaw is fixed by the machine up to the grasp's 180 degrees,
+    so where the handle points at the robot's base one grasp ends the carry with joint 7 out of
+    range and the other is out of range at the grasp itself. Then (`mug_turn`) the grasp in range
+    is taken, the mug turned on the table until joint 7 reaches `mug_q7_goal` (-+pi/2, midway
+    between the limits), and let go, which brings the other grasp into range for the carry."""
+    d = state.data
+    mug = d.xpos[task.mug_body]
+    rot_u = d.xmat[task.mug_body].reshape(3, 3)
+    m_pos = d.xpos[task.machine_body]
+    m_rot = d.xmat[task.machine_body].reshape(3, 3)
+    _, eef_rot = scripted.eef_pose(env, state)
+    q7 = d.qpos[env.robot.arm_qpos[6]]
+    hand_yaw = scripted.yaw_of(eef_rot)
+    mug_yaw = scripted.yaw_of(rot_u)
+    offsets = jnp.array([0.0, jnp.pi])
+    g = q7 - scripted.nearest_turn(mug_yaw + offsets - hand_yaw, 2 * jnp.pi)  # joint 7 at a grasp
+    cost = jax.vmap(lambda g_: _carry_turn(m_pos, m_rot, mug, rot_u, g_)[1])(g)
+    cost = jnp.where(jnp.abs(g) < _Q7_GRASP, cost, 100.0 + cost)
+    best = jnp.argmin(cost)
+    other = g[1 - best]
+    return {
+        "mug_offset": offsets[best],
+        "mug_turn": (cost[best] >= 10.0).astype(jnp.float32),
+        "mug_q7_goal": -jnp.sign(other) * jnp.pi / 2,
+    }
+
+
+def _mug_on_plate(m_pos, m_rot, y, dz):
+    """Mug frame origin for its axis at machine (0, y), its bottom dz over the drip plate."""
+    axis = _machine_point(m_pos, m_rot, y, _PLATE_TOP_Z - _MUG_BOTTOM + dz)
+    return axis - m_rot @ jnp.array([0.0, _MUG_AXIS_Y, 0.0])
+
+
+def _azimuth(p):
+    """Direction of a point from the robot's base about the vertical (rad)."""
+    return jnp.arctan2(p[1] - _ROBOT_BASE[1], p[0] - _ROBOT_BASE[0])
+
+
+def _carry_turn(m_pos, m_rot, mug, rot_u, q7_now):
+    """The hand's turn that brings the held handle along the machine's +y, of the ways round the
+    one that ends joint 7 within _Q7_CARRIED and nearest _Q7_PLACED (from there the level hand
+    of the lid stage is in reach: let go at 1.66 rad, its wrist ran into the limit, D2 seed 1
+    episode 4). Joint 7 turns by -1 rad per rad of hand yaw, and by +1 per rad the base joint turns
+    on the way to the plate. Returns (turn, cost): the cost is 10 or more where no way round ends
+    within _Q7_CARRIED."""
+    delta = scripted.nearest_turn(scripted.yaw_of(m_rot) - scripted.yaw_of(rot_u), 2 * jnp.pi)
+    cands = delta + 2 * jnp.pi * jnp.arange(-1.0, 2.0)
+    rest = _mug_on_plate(m_pos, m_rot, _MUG_ON_PLATE_Y, 0.0)
+    end = q7_now - cands + scripted.nearest_turn(_azimuth(rest) - _azimuth(mug), 2 * jnp.pi)
+    ok = (end > _Q7_CARRIED[0]) & (end < _Q7_CARRIED[1])
+    cost = jnp.where(ok, jnp.abs(end - _Q7_PLACED), 10.0 + jnp.abs(end - _Q7_PLACED))
+    return cands[jnp.argmin(cost)], jnp.min(cost)
+
+
 def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
     d = state.data
     mug = d.xpos[task.mug_body]
@@ -166,43 +234,32 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
     m_rot = d.xmat[task.machine_body].reshape(3, 3)
     eef_pos, eef_rot = scripted.eef_pose(env, state)
     q7 = d.qpos[env.robot.arm_qpos[6]]
-    hand_yaw = scripted.yaw_of(eef_rot)
-    mug_yaw = scripted.yaw_of(rot_u)
-    place_yaw = scripted.yaw_of(m_rot)  # handle along the machine's +y
 
-    # Grasp: pads across the bar (along the mug's x). Of the two grasps (180 degrees apart) and
-    # the ways round for the carrying turn, the ones that keep joint 7 (-1 rad per rad of hand
-    # yaw) inside its range and end it nearest _Q7_PLACED, from where the level hand of the lid
-    # stage is in reach (beyond about 1.7 rad the wrist ran into its limit there).
-    def carry_turn(q7_now):
-        cands = scripted.nearest_turn(place_yaw - mug_yaw, 2 * jnp.pi) + 2 * jnp.pi * jnp.arange(
-            -1.0, 2.0
-        )
-        ok = jnp.abs(q7_now - cands) < scripted.Q7_LIMIT - 0.3
-        cost = jnp.where(ok, jnp.abs(q7_now - cands - _Q7_PLACED), 10.0 + jnp.abs(q7_now - cands))
-        return cands[jnp.argmin(cost)], jnp.min(cost)
-
-    def grasp_cost(offset):
-        grasp_turn = scripted.nearest_turn(mug_yaw + offset - hand_yaw, 2 * jnp.pi)
-        return carry_turn(q7 - grasp_turn)[1], grasp_turn
-
-    cost_0, turn_0 = grasp_cost(0.0)
-    cost_pi, turn_pi = grasp_cost(jnp.pi)
-    g_yaw = hand_yaw + jnp.where(cost_0 <= cost_pi, turn_0, turn_pi)
-    rot_g = scripted.top_down_yaw(g_yaw)
+    # Grasp: pads across the bar (along the mug's x), the grasp latched by `_mug_choice`.
+    rot_g = scripted.top_down_yaw(scripted.yaw_of(rot_u) + p["mug_offset"])
     grasp = mug + rot_u @ jnp.array(
         [0.0, _HANDLE_BAR_Y + p["handle_dy"], _HANDLE_GRIP_Z + p["handle_dz"]]
     )
+    hover = grasp.at[2].add(p["mug_hover_dz"])
+
+    # Turning the mug on the table first (`mug_turn`): lifted just clear, about its own axis,
+    # joint 7 to `mug_q7_goal`; let go, then up to the hover with the wrist on its way round
+    # (to 0, so that the hover's half turn to the other grasp goes the right way).
+    no_turn = p["mug_turn"] < 0.5
+    rest_z = task_lib.TABLE_Z - _MUG_BOTTOM
+    axis = mug + rot_u @ jnp.array([0.0, _MUG_AXIS_Y, 0.0])
+    lifted_dz = rest_z + 0.015 - mug[2]
+    spin = jnp.clip(q7 - p["mug_q7_goal"], -0.3, 0.3)  # hand yaw still to turn, at most 0.3 ahead
+    spun = axis + scripted.rot_z(spin) @ (eef_pos - axis)
+    unwind = scripted.rot_z(jnp.clip(q7, -0.3, 0.3)) @ eef_rot  # joint 7 towards 0
 
     # Carrying: servo the mug itself, the remaining turn the chosen way round, at most 0.3 rad
     # ahead (the controller would take the short way round; a faster turn swings the mug).
-    turn = carry_turn(q7)[0]
+    turn = _carry_turn(m_pos, m_rot, mug, rot_u, q7)[0]
     rot_carry = scripted.rot_z(jnp.clip(turn, -0.3, 0.3)) @ eef_rot
-    axis_in_mug = jnp.array([0.0, _MUG_AXIS_Y, 0.0])
-    plate_z = _PLATE_TOP_Z - _MUG_BOTTOM
 
-    def mug_at(y, dz):  # mug frame origin for its axis at machine (0, y), bottom dz over the plate
-        return _machine_point(m_pos, m_rot, y, plate_z + dz) - m_rot @ axis_in_mug
+    def mug_at(y, dz):
+        return _mug_on_plate(m_pos, m_rot, y, dz)
 
     def eef_for(mug_target):
         return eef_pos + mug_target - mug
@@ -217,7 +274,20 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
 
     Ph = scripted.Phase
     return [
-        Ph(grasp.at[2].add(p["mug_hover_dz"]), rot_g, -1.0, 0.01, 0.1, 60),  # hover
+        # The turn on the table (skipped unless `mug_turn`).
+        Ph(hover, rot_g, -1.0, 0.01, 0.1, 60, skip=no_turn),  # hover
+        Ph(grasp, rot_g, -1.0, 0.003, 0.05, 40, skip=no_turn),  # descend
+        Ph(grasp, rot_g, 1.0, timeout=8, skip=no_turn),  # grasp
+        Ph(eef_pos.at[2].add(lifted_dz), eef_rot, 1.0, 0.005, 1.0, 20, skip=no_turn),  # lift
+        Ph(spun.at[2].add(lifted_dz), scripted.rot_z(spin) @ eef_rot, 1.0, timeout=80, speed=0.5,
+           reached=jnp.abs(q7 - p["mug_q7_goal"]) < 0.08, skip=no_turn),  # turn it
+        Ph(eef_pos.at[2].add(rest_z + 0.002 - mug[2]), eef_rot, 1.0, timeout=25, speed=0.3,
+           reached=mug[2] <= rest_z + 0.003, skip=no_turn),  # put it down
+        Ph(eef_pos, eef_rot, -1.0, timeout=15, reached=opened, skip=no_turn),  # let go
+        Ph(eef_pos.at[2].set(hover[2]), unwind, -1.0, timeout=40,
+           reached=(eef_pos[2] > hover[2] - 0.01) & (jnp.abs(q7) < 0.15), skip=no_turn),  # up
+        # The grasp and the carry.
+        Ph(hover, rot_g, -1.0, 0.01, 0.1, 60),  # hover
         Ph(grasp, rot_g, -1.0, 0.003, 0.05, 40),  # descend
         Ph(grasp, rot_g, 1.0, timeout=8),  # grasp
         Ph(eef_pos.at[2].add(lift_z - mug[2]), eef_rot, 1.0, 0.01, 1.0, 30),  # lift
@@ -323,7 +393,16 @@ def _drawer_phases(task, env, state, p) -> list[scripted.Phase]:
 
 def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     """One control step of the demonstrator: (action (7,), next ScriptState)."""
-    p = script.params
+    # The mug grasp is chosen up to the first step of the turn on the table and again at the first
+    # step of the hover (after a turn), then kept.
+    turn_0 = N_RIM_PHASES
+    hover_0 = turn_0 + N_TURN_PHASES
+    latch = (script.phase < turn_0) | (
+        ((script.phase == turn_0) | (script.phase == hover_0)) & (script.t == 0)
+    )
+    choice = _mug_choice(task, env, state)
+    p = {**script.params, **{k: jnp.where(latch, v, script.params[k]) for k, v in choice.items()}}
+    script = script.replace(params=p)
     phases = (
         _rim_phases(task, env, state, p)
         + _mug_phases(task, env, state, p)
