@@ -2,6 +2,8 @@
 
 1. grasp the mug by its handle from above (pads across the handle bar); a mug whose handle is
    out of a downward hand's reach (D2's far edge) is first slid closer, pinched by its near wall;
+   one whose handle points back at the robot's base (neither grasp leaves joint 7 room for both
+   the grasp and the carrying turn) is first grasped, turned on the table and let go;
 2. carry it, turning it so the handle points out of the machine, slide it under the pod holder
    onto the drip plate, let go; then, with the hand level and pointing into the machine, turned
    45 degrees towards the robot's base, put the closed fingertips under the lid's front edge and
@@ -16,12 +18,14 @@ pulled, and random pauses.
 
 The hand never passes over the holder with the mug: the handle (6.3 cm from the mug's axis)
 points along the machine's +y, so a hand over it stays 1.3 cm in front of the holder and the
-closed lid. The wrist turn that carries the handle round is chosen when the handle is grasped:
-of the two grasps 180 degrees apart and the two ways round, the ones that keep joint 7 in range
-and end it nearest _Q7_PLACED.
+closed lid. Of the two grasps 180 degrees apart, `_mug_choice` takes one that keeps joint 7 in
+range at the grasp and ends the carry (`_carry_turn`, either way round) nearest _Q7_PLACED; it
+is latched when the mug phases start, since re-evaluated each step it flipped mid-turn.
 
-Scripted success on the CPU (`bench/demo_success.py`, 8 episodes per seed, 2026-12-16): D0 8/8
-at seed 0, D2 7/8 at seed 1 and 6/8 at seed 2 (docs/benchmarks.md says what fails).
+Scripted success on the CPU (8 episodes per seed, 2026-12-16; docs/benchmarks.md says what
+fails): D0 8/8 at seed 0; D2 23 of 32 over seeds 1-4 (8, 7, 6, 2; before the turn on the table
+21 of 32). Most failures left are the lid lift with the machine near the base (a joint at its
+limit) and the 800-step horizon.
 """
 
 import jax
@@ -43,7 +47,9 @@ _MUG_ON_PLATE_Y = 0.115  # mug axis on the plate (plate y 0.05 to 0.15, tower fa
 _LID_BOTTOM_Z = 0.106 - coffee_demo._LID_HALF_THICK
 _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
 _Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _carry_turn)
-_Q7_CARRIED = (-2.4, 1.2)  # joint 7 where the carry ends (see _carry_turn)
+# Joint 7 where the carry ends (see _carry_turn): the lid stage's level hand then turns it by about
+# +1.66 rad (CPU traces: let go at 1.43 and 1.66 it ran into its limit, at -1.01 it did not).
+_Q7_CARRIED = (-2.4, 0.9)
 _Q7_GRASP = 2.8  # joint 7 at a handle grasp stays within this (the hover stalled at 2.90)
 _ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
 _MUG_TOP = 0.0418  # mug frame (make_scene.MUG_Z)
@@ -182,12 +188,16 @@ def _mug_choice(task, env, state) -> dict[str, jax.Array]:
     rot_u = d.xmat[task.mug_body].reshape(3, 3)
     m_pos = d.xpos[task.machine_body]
     m_rot = d.xmat[task.machine_body].reshape(3, 3)
-    _, eef_rot = scripted.eef_pose(env, state)
+    eef_pos, eef_rot = scripted.eef_pose(env, state)
     q7 = d.qpos[env.robot.arm_qpos[6]]
     hand_yaw = scripted.yaw_of(eef_rot)
     mug_yaw = scripted.yaw_of(rot_u)
     offsets = jnp.array([0.0, jnp.pi])
-    g = q7 - scripted.nearest_turn(mug_yaw + offsets - hand_yaw, 2 * jnp.pi)  # joint 7 at a grasp
+    handle = mug + rot_u @ jnp.array([0.0, _HANDLE_BAR_Y, _HANDLE_GRIP_Z])
+    # Joint 7 at each grasp: the hand's turn there the short way (as the controller turns it),
+    # and the base joint's turn on the way (+1 rad per rad).
+    reach = scripted.nearest_turn(_azimuth(handle) - _azimuth(eef_pos), 2 * jnp.pi)
+    g = q7 - scripted.nearest_turn(mug_yaw + offsets - hand_yaw, 2 * jnp.pi) + reach
     cost = jax.vmap(lambda g_: _carry_turn(m_pos, m_rot, mug, rot_u, g_)[1])(g)
     cost = jnp.where(jnp.abs(g) < _Q7_GRASP, cost, 100.0 + cost)
     best = jnp.argmin(cost)
@@ -213,10 +223,10 @@ def _azimuth(p):
 def _carry_turn(m_pos, m_rot, mug, rot_u, q7_now):
     """The hand's turn that brings the held handle along the machine's +y, of the ways round the
     one that ends joint 7 within _Q7_CARRIED and nearest _Q7_PLACED (from there the level hand
-    of the lid stage is in reach: let go at 1.66 rad, its wrist ran into the limit, D2 seed 1
-    episode 4). Joint 7 turns by -1 rad per rad of hand yaw, and by +1 per rad the base joint turns
-    on the way to the plate. Returns (turn, cost): the cost is 10 or more where no way round ends
-    within _Q7_CARRIED."""
+    of the lid stage is in reach: let go at 1.43 or 1.66 rad, its wrist ran into the limit, D2
+    seeds 3 and 1). Joint 7 turns by -1 rad per rad of hand yaw, and by +1 per rad the base joint
+    turns on the way to the plate. Returns (turn, cost): the cost is 10 or more where no way
+    round ends within _Q7_CARRIED."""
     delta = scripted.nearest_turn(scripted.yaw_of(m_rot) - scripted.yaw_of(rot_u), 2 * jnp.pi)
     cands = delta + 2 * jnp.pi * jnp.arange(-1.0, 2.0)
     rest = _mug_on_plate(m_pos, m_rot, _MUG_ON_PLATE_Y, 0.0)
