@@ -344,8 +344,13 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     rot_h = jnp.stack([x, jnp.cross(a, x), a], axis=1)
     tip_z = _LID_BOTTOM_Z - _FINGER_HALF - 0.0025
     under = _machine_point(m_pos, m_rot, coffee_demo._HINGE[1] + r, tip_z)
-    out = under - 0.11 * a + 0.06 * up
-    back = under - 0.09 * a
+    # Near the base (turned) a hand level 9 cm in front of the edge needs the shoulder at its limit
+    # and the elbow open (IK: joint 2 at 1.58, joint 4 at -0.46), and the arm, unfolded there,
+    # could not reach in under the edge (D2 seed 4 episode 4); 4.5 cm in front keeps the elbow
+    # bent (joint 4 at -1.3) on the same branch as the pose under the edge.
+    near = turn != 0.0
+    out = under - jnp.where(near, 0.06, 0.11) * a + jnp.where(near, 0.08, 0.06) * up
+    back = under - jnp.where(near, 0.045, 0.09) * a
     below = -(coffee_demo._LID_HALF_THICK + _FINGER_HALF + 0.001)
     lead = jnp.minimum(hinge + 0.35, 2.3)
     lift = coffee_demo._lid_point(m_pos, m_rot, r, lead, below)
