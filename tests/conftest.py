@@ -68,7 +68,9 @@ def scripted_signals(task, signals, keys, length=None):
 
 # The file that takes longest on a 2-core CI machine is collected first: `--dist loadfile` hands
 # files out in collection order, so the smoke pipeline (test_train.py, most of the run) starts
-# among the first instead of last, after every other file.
+# among the first instead of last, after every other file. pytest-xdist 3.5+ reorders files by
+# their number of tests unless given `--no-loadscope-reorder` (3.8+; pyproject.toml's addopts):
+# without it the smoke pipeline, five tests, started 11 minutes into a 32-minute run.
 _FIRST = ("test_train.py",)
 
 
