@@ -344,10 +344,11 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     rot_h = jnp.stack([x, jnp.cross(a, x), a], axis=1)
     tip_z = _LID_BOTTOM_Z - _FINGER_HALF - 0.0025
     under = _machine_point(m_pos, m_rot, coffee_demo._HINGE[1] + r, tip_z)
-    # Near the base (turned) a hand level 9 cm in front of the edge needs the shoulder at its limit
-    # and the elbow open (IK: joint 2 at 1.58, joint 4 at -0.46), and the arm, unfolded there,
-    # could not reach in under the edge (D2 seed 4 episode 4); 4.5 cm in front keeps the elbow
-    # bent (joint 4 at -1.3) on the same branch as the pose under the edge.
+    # Near the base (turned), the nearer the level hand is to the base the more the arm opens: 9 cm
+    # in front of the edge IK has joint 2 at 1.33 and joint 4 at -0.90, and the OSC, unfolding on
+    # the way there, ran joint 2 into its limit and never reached in under the edge (D2 seed 4
+    # episode 4). 4.5 cm in front IK keeps joint 4 near -1.3, close to the pose under the edge
+    # (-1.54).
     near = turn != 0.0
     out = under - jnp.where(near, 0.06, 0.11) * a + jnp.where(near, 0.08, 0.06) * up
     back = under - jnp.where(near, 0.045, 0.09) * a
