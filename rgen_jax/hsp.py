@@ -313,10 +313,7 @@ class HSP:
         order = jnp.concatenate([order, jnp.full((-n) % chunk, n, order.dtype)])
 
         def body(i, acc):
-            slot = i * chunk + jnp.arange(chunk)
-            idx = jax.lax.dynamic_slice(order, (i * chunk,), (chunk,))
-            idx = jnp.where(slot < count, idx, n)  # n: dropped on scatter
-            take = jnp.minimum(idx, n - 1)
+            idx, take = chunk_lanes(order, count, i, chunk, n)
             plan = jax.vmap(self.planner.plan)(
                 keys[take], s.data.qpos[take], h.target[take], attached[take]
             )
@@ -397,6 +394,21 @@ class HSP:
 
         (h, _), qpos = jax.lax.scan(body, (h, s), jnp.arange(horizon))
         return h, qpos
+
+
+def chunk_lanes(
+    order: jax.Array, count: jax.Array, i: jax.Array, chunk: int, n: int
+) -> tuple[jax.Array, jax.Array]:
+    """The lanes of planning chunk `i` of `n` environments, where `order` (n + padding,) holds
+    the `count` environments needing a plan first. Returns (scatter, gather) indices (chunk,):
+    the environment each lane's plan is written to (n, dropped, for a padding lane) and the one
+    whose inputs it plans. A padding lane repeats the chunk's first problem: the vmapped
+    planner's loops run until every lane is done, and a copy ends with its original, where
+    another environment's target (stale or unreachable) could run the RRT's whole iteration
+    budget for nothing."""
+    real = i * chunk + jnp.arange(chunk) < count
+    lanes = jax.lax.dynamic_slice(order, (i * chunk,), (chunk,))
+    return jnp.where(real, lanes, n), jnp.where(real, lanes, order[i * chunk])
 
 
 def _print_progress(t, success, horizon: int) -> None:

@@ -227,3 +227,15 @@ def test_chunked_planning_plans_exactly_the_environments_that_need_it(setup):
         key = jax.random.fold_in(h.rng[i], 1)
         expect = stand_in(key, states.data.qpos[i], h.target[i], -1)
         np.testing.assert_allclose(chunked.targets[i], expect.targets, rtol=1e-6)
+
+
+def test_padding_lanes_repeat_their_chunks_first_problem():
+    """Chunk lanes past the needing environments are dropped on scatter (index n) and plan a
+    copy of the chunk's first problem, never another environment's (a stale or unreachable
+    target would keep the vmapped RRT running its whole budget for nothing)."""
+    need = jnp.array([True, False, True, True, False])  # n = 5, chunk 2: one padding slot
+    order = jnp.concatenate([jnp.argsort(~need, stable=True), jnp.array([5])])
+    count = jnp.sum(need)
+    lanes = [jax.tree.map(np.asarray, hsp_lib.chunk_lanes(order, count, i, 2, 5)) for i in (0, 1)]
+    assert [s.tolist() for s, _ in lanes] == [[0, 2], [3, 5]]
+    assert [g.tolist() for _, g in lanes] == [[0, 2], [3, 3]]  # not env 4, which needs none
