@@ -36,6 +36,12 @@ _SEATED_DZ = 0.0071  # pod centre above the holder centre when the pod rests on 
 _HINGE = jnp.array([0.0, 0.0605, 0.106])  # lid hinge axis point, machine frame
 _LID_LENGTH = 0.088
 _LID_HALF_THICK = 0.0095
+# The open lid's lane (`pod_phases(lid_lane=True)`), machine frame: a hand carried at the holder's
+# height is clear of the open lid where its centre is in front of `_LANE_Y` (the lid's front face
+# at the hinge, 6.9 cm, + the hand's half thickness 1.6 cm + 1 cm) or beside `_LANE_X` (the lid's
+# half width 3 cm + the long hand's half length 10 cm + 1 cm).
+_LANE_Y = 0.095
+_LANE_X = 0.14
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -60,12 +66,20 @@ def _lid_point(machine_pos, machine_rot, r, angle, n):
     return machine_pos + machine_rot @ local
 
 
-def pod_phases(task, env: Env, state: State, p: dict, prefer_axis=None) -> list[scripted.Phase]:
+def pod_phases(
+    task, env: Env, state: State, p: dict, prefer_axis=None, lid_lane=False
+) -> list[scripted.Phase]:
     """The demonstrator's phases HOVER ... PRESS from `state`: grasp the pod, seat it in the
     holder, close the lid. `task` has `pod_body`, `holder_body`, `machine_body`, `hinge_angle`
     and `lid_closed` (Coffee; Coffee Preparation reuses them for its last two stages). The pads
     close along the pod's x or y, whichever is nearer `prefer_axis` (default: the hand's x, the
-    smaller wrist turn)."""
+    smaller wrist turn).
+
+    `lid_lane`: one more phase, LANE, between LIFT and ABOVE (so 14 phases, ABOVE ... PRESS one
+    later). Where the straight carry to ABOVE would sweep the long hand through the open lid (a
+    pod starting behind the lid's plane, as Coffee Preparation's drawer puts it for a machine
+    turned towards the robot), the hand first goes beside the lid, in line with the holder along
+    the hinge axis, and comes in along that axis; skipped where the straight carry is clear."""
     d = state.data
     pod = d.xpos[task.pod_body]
     pod_rot = d.xmat[task.pod_body].reshape(3, 3)
@@ -101,6 +115,15 @@ def pod_phases(task, env: Env, state: State, p: dict, prefer_axis=None) -> list[
     down = jnp.clip(seat_z - pod[2], -0.015, 0.0)
     lower_pos = eef_pos + lateral + jnp.array([0.0, 0.0, down])
 
+    # The lid's lane: where the straight line from the hand to `above_pos` first comes in front of
+    # the lid (machine-frame y `_LANE_Y`) it must be beside it (|x| >= `_LANE_X`); if not, go
+    # to the point beside the lid in line with `above_pos` on the hand's side first.
+    e, a = machine_rot.T @ (eef_pos - machine_pos), machine_rot.T @ (above_pos - machine_pos)
+    s = jnp.clip((_LANE_Y - e[1]) / jnp.where(a[1] > e[1], a[1] - e[1], 1.0), 0.0, 1.0)
+    lane_clear = (e[1] >= _LANE_Y) | (jnp.abs(e[0] + s * (a[0] - e[0])) >= _LANE_X)
+    side = jnp.where(e[0] >= 0.0, 1.0, -1.0)
+    lane_pos = machine_pos + machine_rot @ a.at[0].set(side * (_LANE_X + 0.02))
+
     # Lid: over its tip, down behind its top face, then push along its arc.
     rot_push = scripted.top_down_rotation(machine_rot[:, 0], prefer_x=eef_rot[:, 0])
     clear = _LID_HALF_THICK + 0.035
@@ -114,6 +137,7 @@ def pod_phases(task, env: Env, state: State, p: dict, prefer_axis=None) -> list[
     opened = scripted.fingers_open(env, state, 0.025)  # pads clear of the pod
 
     Ph = scripted.Phase
+    lane = [Ph(lane_pos, rot_carry, 1.0, 0.02, 0.15, 60, skip=lane_clear)]  # LANE
     return [
         Ph(grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0, 0.01, 0.1, 60),  # HOVER
         Ph(grasp, rot_grasp, -1.0, 0.003, 0.05, 40),  # DESCEND
@@ -121,6 +145,7 @@ def pod_phases(task, env: Env, state: State, p: dict, prefer_axis=None) -> list[
         Ph(
             eef_pos.at[2].set(carry_z + 0.03 + eef_from_pod[2]), rot_grasp, 1.0, 0.015, 1.0, 40
         ),  # LIFT  # fmt: skip
+        *(lane if lid_lane else []),
         Ph(above_pos, rot_carry, 1.0, 0.008, 0.1, 60),  # ABOVE
         Ph(align_pos, rot_carry, 1.0, timeout=30, speed=0.25, reached=aligned),  # ALIGN
         Ph(

@@ -85,7 +85,7 @@ _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
 N_RIM_PHASES = 7  # the far mug's; the turn on the table follows them
 N_TURN_PHASES = 8  # the mug turned on the table; the mug hover follows them
-N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 9 + 6 + 8 + 13  # ... mug, lid, drawer, Coffee's pod
+N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 9 + 6 + 8 + 14  # ... mug, lid, drawer, Coffee's pod
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -424,7 +424,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
         + _mug_phases(task, env, state, p)
         + _lid_phases(task, env, state, p)
         + _drawer_phases(task, env, state, p)
-        + coffee_demo.pod_phases(task, env, state, p, prefer_axis=_POD_PADS)
+        + coffee_demo.pod_phases(task, env, state, p, prefer_axis=_POD_PADS, lid_lane=True)
     )
     assert len(phases) == N_PHASES, len(phases)  # at trace time
     return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
