@@ -22,10 +22,14 @@ closed lid. Of the two grasps 180 degrees apart, `_mug_choice` takes one that ke
 range at the grasp and ends the carry (`_carry_turn`, either way round) nearest _Q7_PLACED; it
 is latched when the mug phases start, since re-evaluated each step it flipped mid-turn.
 
-Scripted success on the CPU (8 episodes per seed, 2026-12-16; docs/benchmarks.md says what
-fails): D0 8/8 at seed 0; D2 23 of 32 over seeds 1-4 (8, 7, 6, 2; before the turn on the table
-21 of 32). Most failures left are the lid lift with the machine near the base (a joint at its
-limit) and the 800-step horizon.
+The pod is carried in beside the open lid, along its hinge axis, where the straight carry would
+sweep the long hand through it (`coffee_demo.pod_phases(lid_lane=True)`: the drawer leaves the
+pod behind the lid's plane when the machine is turned towards the robot).
+
+Scripted success on the CPU (8 episodes per seed, 800 steps; docs/benchmarks.md says what
+fails): D2 27 of 32 over seeds 1-4 (8, 8, 7, 4; 2026-12-18, with the lane; 24 of 32 without it).
+The failures left are two mugs never grasped, two lids not lifted (machines near the base)
+and one lid push unfinished at the 800-step horizon.
 """
 
 import jax
