@@ -14,6 +14,7 @@ from mujoco import mjx
 import tasks
 from rgen_jax import geometry
 from rgen_jax.sim import EnvConfig
+from tasks.coffee import demo as coffee_demo
 from tasks.coffee import task as coffee_task
 from tasks.coffee_preparation import task as prep
 
@@ -236,3 +237,27 @@ def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_ot
     assert float(script.params["mug_q7_goal"]) == pytest.approx(-math.pi / 2)
     _, script = first_step(near, 0)
     assert int(script.phase) == hover and float(script.params["mug_turn"]) == 0.0
+
+
+def test_pod_carry_goes_beside_the_open_lid_only_where_the_straight_carry_crosses_it():
+    """`coffee_demo.lane_beside_lid` on hand-computed carries, in a machine frame turned 90 degrees
+    (machine-frame (x, y) is world (0.1 - y, -0.2 + x)). The holder's point is at machine
+    y 0.107, in front of the lid's lane edge (0.095); the lid is |x| < 0.14 wide with the hand."""
+    pos = jnp.array([0.1, -0.2, 0.9])
+    rot = jnp.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+    def world(x, y, z=0.15):
+        return pos + rot @ jnp.array([x, y, z])
+
+    above = world(0.0, 0.107)
+    cases = {  # hand (machine x, y) -> clear; crossing x at y 0.095 in the comments
+        (0.43, -0.06): False,  # the pod behind the lid: crosses at x 0.031
+        (-0.5, 0.05): False,  # the other side: crosses at x -0.105
+        (0.30, 0.09): True,  # crosses at x 0.21, beside the lid
+        (0.05, 0.11): True,  # already in front of the lid
+    }
+    for (x, y), clear in cases.items():
+        ok, via = coffee_demo.lane_beside_lid(pos, rot, world(x, y), above)
+        assert bool(ok) == clear, (x, y)
+        side = 1.0 if x >= 0 else -1.0
+        np.testing.assert_allclose(via, world(side * 0.16, 0.107), atol=1e-6)

@@ -66,6 +66,18 @@ def _lid_point(machine_pos, machine_rot, r, angle, n):
     return machine_pos + machine_rot @ local
 
 
+def lane_beside_lid(machine_pos, machine_rot, eef_pos, above_pos) -> tuple[jax.Array, jax.Array]:
+    """(clear, via): whether the straight carry of the hand from `eef_pos` to `above_pos` keeps
+    clear of the open lid, and the point beside the lid, in line with `above_pos` along the hinge
+    axis on the hand's side, to go through where it does not. The line is clear where it first
+    comes in front of the lid (machine-frame y `_LANE_Y`) beside it (|x| >= `_LANE_X`)."""
+    e, a = machine_rot.T @ (eef_pos - machine_pos), machine_rot.T @ (above_pos - machine_pos)
+    s = jnp.clip((_LANE_Y - e[1]) / jnp.where(a[1] > e[1], a[1] - e[1], 1.0), 0.0, 1.0)
+    clear = (e[1] >= _LANE_Y) | (jnp.abs(e[0] + s * (a[0] - e[0])) >= _LANE_X)
+    side = jnp.where(e[0] >= 0.0, 1.0, -1.0)
+    return clear, machine_pos + machine_rot @ a.at[0].set(side * (_LANE_X + 0.02))
+
+
 def pod_phases(
     task, env: Env, state: State, p: dict, prefer_axis=None, lid_lane=False
 ) -> list[scripted.Phase]:
@@ -115,14 +127,7 @@ def pod_phases(
     down = jnp.clip(seat_z - pod[2], -0.015, 0.0)
     lower_pos = eef_pos + lateral + jnp.array([0.0, 0.0, down])
 
-    # The lid's lane: where the straight line from the hand to `above_pos` first comes in front of
-    # the lid (machine-frame y `_LANE_Y`) it must be beside it (|x| >= `_LANE_X`); if not, go
-    # to the point beside the lid in line with `above_pos` on the hand's side first.
-    e, a = machine_rot.T @ (eef_pos - machine_pos), machine_rot.T @ (above_pos - machine_pos)
-    s = jnp.clip((_LANE_Y - e[1]) / jnp.where(a[1] > e[1], a[1] - e[1], 1.0), 0.0, 1.0)
-    lane_clear = (e[1] >= _LANE_Y) | (jnp.abs(e[0] + s * (a[0] - e[0])) >= _LANE_X)
-    side = jnp.where(e[0] >= 0.0, 1.0, -1.0)
-    lane_pos = machine_pos + machine_rot @ a.at[0].set(side * (_LANE_X + 0.02))
+    lane_clear, lane_pos = lane_beside_lid(machine_pos, machine_rot, eef_pos, above_pos)
 
     # Lid: over its tip, down behind its top face, then push along its arc.
     rot_push = scripted.top_down_rotation(machine_rot[:, 0], prefer_x=eef_rot[:, 0])
