@@ -127,8 +127,6 @@ def pod_phases(
     down = jnp.clip(seat_z - pod[2], -0.015, 0.0)
     lower_pos = eef_pos + lateral + jnp.array([0.0, 0.0, down])
 
-    lane_clear, lane_pos = lane_beside_lid(machine_pos, machine_rot, eef_pos, above_pos)
-
     # Lid: over its tip, down behind its top face, then push along its arc.
     rot_push = scripted.top_down_rotation(machine_rot[:, 0], prefer_x=eef_rot[:, 0])
     clear = _LID_HALF_THICK + 0.035
@@ -142,7 +140,10 @@ def pod_phases(
     opened = scripted.fingers_open(env, state, 0.025)  # pads clear of the pod
 
     Ph = scripted.Phase
-    lane = [Ph(lane_pos, rot_carry, 1.0, 0.02, 0.15, 60, skip=lane_clear)]  # LANE
+    lane = []
+    if lid_lane:
+        lane_clear, lane_pos = lane_beside_lid(machine_pos, machine_rot, eef_pos, above_pos)
+        lane = [Ph(lane_pos, rot_carry, 1.0, 0.02, 0.15, 60, skip=lane_clear)]  # LANE
     return [
         Ph(grasp.at[2].add(p["hover_dz"]), rot_grasp, -1.0, 0.01, 0.1, 60),  # HOVER
         Ph(grasp, rot_grasp, -1.0, 0.003, 0.05, 40),  # DESCEND
@@ -150,7 +151,7 @@ def pod_phases(
         Ph(
             eef_pos.at[2].set(carry_z + 0.03 + eef_from_pod[2]), rot_grasp, 1.0, 0.015, 1.0, 40
         ),  # LIFT  # fmt: skip
-        *(lane if lid_lane else []),
+        *lane,
         Ph(above_pos, rot_carry, 1.0, 0.008, 0.1, 60),  # ABOVE
         Ph(align_pos, rot_carry, 1.0, timeout=30, speed=0.25, reached=aligned),  # ALIGN
         Ph(
