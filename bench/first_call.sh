@@ -6,6 +6,7 @@
 # together); an H200 (139 GB) runs them side by side.
 #
 #   bash bench/first_call.sh SOURCE_DIR     # SOURCE_DIR holds threading_D0.hdf5, coffee_D0.hdf5
+#   DEMO_EPISODES=256 bash bench/first_call.sh SOURCE_DIR   # fewer demo episodes (default 512)
 #   bash bench/table1_poll.sh runs/table1 SECONDS $OUT; cp runs/demo* $OUT/   # each call after
 #
 # Logs: runs/table1/<task>.log, runs/demo_<task>.log; demo results: runs/demo.jsonl.
@@ -25,7 +26,7 @@ setsid bash "$(dirname "$0")/table1.sh" runs/table1 500 \
 (
   . "$(dirname "$0")/_gpu_env.sh"
   for t in three_piece_assembly nut_assembly coffee_preparation; do
-    setsid timeout 1500 python3 bench/demo_success.py --task "$t" --variant D2 --episodes 512 \
+    setsid timeout 1500 python3 bench/demo_success.py --task "$t" --variant D2 --episodes "${DEMO_EPISODES:-512}" \
       --lock runs/demo.lock --out runs/demo.jsonl >"runs/demo_$t.log" 2>&1 </dev/null &
   done
 )

@@ -89,7 +89,13 @@ _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
 N_RIM_PHASES = 7  # the far mug's; the turn on the table follows them
 N_TURN_PHASES = 8  # the mug turned on the table; the mug hover follows them
-N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 9 + 6 + 8 + 14  # ... mug, lid, drawer, Coffee's pod
+N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 10 + 6 + 8 + 14  # ... mug, lid, drawer, Coffee's pod
+_HOVER = N_RIM_PHASES + N_TURN_PHASES  # the mug grasp's hover, descend, settle, grasp, lift
+_LIFT = _HOVER + 4
+# Fingers closed past this (each finger's joint, m) in the lift hold nothing: on the handle bar
+# (1.3 cm across) they stop at 0.007, closed on air at 0.001.
+_MISSED = 0.004
+_STILL = 0.05  # rad/s, every arm joint, before the fingers close on the handle
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -285,6 +291,7 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
     yaw_ok = jnp.abs(turn) < 0.05
     opened = scripted.fingers_open(env, state, 0.02)
     up = eef_pos.at[2].set(m_pos[2] + _LID_BOTTOM_Z + 0.06)
+    still = jnp.max(jnp.abs(d.qvel[env.robot.arm_dof])) < _STILL
 
     Ph = scripted.Phase
     return [
@@ -303,6 +310,10 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
         # The grasp and the carry.
         Ph(hover, rot_g, -1.0, 0.01, 0.1, 60),  # hover
         Ph(grasp, rot_g, -1.0, 0.003, 0.05, 40),  # descend
+        # Still, before closing: after the hover's wrist turn (up to 2.5 rad of joint 7) the arm
+        # went on turning in the OSC's nullspace, the hand drifted 1.1-1.4 cm off the 7 mm bar
+        # while the fingers closed, and they closed on air (D2 seed 3 episode 7, seed 4 episode 1).
+        Ph(grasp, rot_g, -1.0, 0.003, 0.05, 25, reached=still),  # settle
         Ph(grasp, rot_g, 1.0, timeout=8),  # grasp
         Ph(eef_pos.at[2].add(lift_z - mug[2]), eef_rot, 1.0, 0.01, 1.0, 30),  # lift
         Ph(eef_for(pre), rot_carry, 1.0, timeout=100, speed=0.6,
@@ -416,9 +427,8 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     # The mug grasp is chosen up to the first step of the turn on the table and again at the first
     # step of the hover (after a turn), then kept.
     turn_0 = N_RIM_PHASES
-    hover_0 = turn_0 + N_TURN_PHASES
     latch = (script.phase < turn_0) | (
-        ((script.phase == turn_0) | (script.phase == hover_0)) & (script.t == 0)
+        ((script.phase == turn_0) | (script.phase == _HOVER)) & (script.t == 0)
     )
     choice = _mug_choice(task, env, state)
     p = {**script.params, **{k: jnp.where(latch, v, script.params[k]) for k, v in choice.items()}}
@@ -431,4 +441,12 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
         + coffee_demo.pod_phases(task, env, state, p, prefer_axis=_POD_PADS, lid_lane=True)
     )
     assert len(phases) == N_PHASES, len(phases)  # at trace time
-    return scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
+    action, script = scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
+    # A handle grasp that closed on air is tried again from the hover (the grasp re-chosen there
+    # for the mug as it now stands), rather than carrying nothing through the other stages.
+    fingers = jnp.max(jnp.abs(state.data.qpos[env.robot.finger_qpos]))
+    missed = (script.phase == _LIFT) & (fingers < _MISSED)
+    script = script.replace(
+        phase=jnp.where(missed, _HOVER, script.phase), t=jnp.where(missed, 0, script.t)
+    )
+    return action, script
