@@ -13,7 +13,7 @@ from mujoco import mjx
 
 import tasks
 from rgen_jax import geometry
-from rgen_jax.sim import EnvConfig
+from rgen_jax.sim import EnvConfig, controller
 from tasks.coffee import demo as coffee_demo
 from tasks.coffee import task as coffee_task
 from tasks.coffee_preparation import task as prep
@@ -194,7 +194,9 @@ def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_ot
     exactly as the mug hover does. With the mug at D2's far edge and its handle pointing away
     (0.89 m from the base), the hand heads for the cup's near wall, fingers open. With the handle
     pointing back at the base (D0's machine; mug yaw 105-150 degrees here), neither grasp keeps
-    joint 7 in range for both the grasp and the carry: the mug is turned on the table first."""
+    joint 7 in range for both the grasp and the carry: the mug is turned on the table first. A
+    handle grasp whose fingers closed on air is tried again from the hover; one holding the bar
+    (fingers at 7 mm) goes on lifting."""
     from tasks.coffee_preparation import demo  # noqa: PLC0415
 
     task = tasks.make("coffee_preparation", "D0", env_config=EnvConfig(cameras=()))
@@ -206,12 +208,16 @@ def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_ot
     hover = n_rim + demo.N_TURN_PHASES
 
     @jax.jit
-    def first_step(mug_q, phase):
+    def step(mug_q, phase, fingers):
         state = env.reset(jax.random.PRNGKey(0))
         qpos = state.data.qpos.at[mug : mug + 7].set(mug_q)
+        qpos = qpos.at[env.robot.finger_qpos].set(jnp.array([1.0, -1.0]) * fingers)
         state = state.replace(data=mjx.forward(env.mjx_model, state.data.replace(qpos=qpos)))
         script = init_script(jax.random.PRNGKey(1)).replace(phase=jnp.int32(phase))
         return script_step(env, script, state)
+
+    def first_step(mug_q, phase, fingers=controller.GRIPPER_INIT_QPOS[0]):
+        return step(mug_q, phase, float(fingers))  # one compile for every call
 
     # Mug at (0, 0.1), handle along +y: 0.58 m from the base.
     near = jnp.asarray([0.0, 0.1, mug_z, 1.0, 0.0, 0.0, 0.0])
@@ -237,6 +243,14 @@ def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_ot
     assert float(script.params["mug_q7_goal"]) == pytest.approx(-math.pi / 2)
     _, script = first_step(near, 0)
     assert int(script.phase) == hover and float(script.params["mug_turn"]) == 0.0
+
+    # In the lift after the handle grasp: fingers closed on air (1 mm) go back to the hover, open;
+    # fingers on the 1.3 cm bar (7 mm each) keep lifting.
+    lift = hover + 3
+    action, script = first_step(near, lift, 0.001)
+    assert int(script.phase) == hover and int(script.t) == 0
+    action, script = first_step(near, lift, 0.007)
+    assert int(script.phase) == lift and action[6] > 0
 
 
 def test_pod_carry_goes_beside_the_open_lid_only_where_the_straight_carry_crosses_it():

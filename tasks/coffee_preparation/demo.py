@@ -89,13 +89,12 @@ _POD_PADS = jnp.array([1.0, 0.0, 0.0])
 
 N_RIM_PHASES = 7  # the far mug's; the turn on the table follows them
 N_TURN_PHASES = 8  # the mug turned on the table; the mug hover follows them
-N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 10 + 6 + 8 + 14  # ... mug, lid, drawer, Coffee's pod
-_HOVER = N_RIM_PHASES + N_TURN_PHASES  # the mug grasp's hover, descend, settle, grasp, lift
-_LIFT = _HOVER + 4
+N_PHASES = N_RIM_PHASES + N_TURN_PHASES + 9 + 6 + 8 + 14  # ... mug, lid, drawer, Coffee's pod
+_HOVER = N_RIM_PHASES + N_TURN_PHASES  # the mug grasp's hover, descend, grasp, lift
+_LIFT = _HOVER + 3
 # Fingers closed past this (each finger's joint, m) in the lift hold nothing: on the handle bar
 # (1.3 cm across) they stop at 0.007, closed on air at 0.001.
 _MISSED = 0.004
-_STILL = 0.05  # rad/s, every arm joint, before the fingers close on the handle
 
 
 def init_script(rng: jax.Array) -> scripted.ScriptState:
@@ -291,7 +290,6 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
     yaw_ok = jnp.abs(turn) < 0.05
     opened = scripted.fingers_open(env, state, 0.02)
     up = eef_pos.at[2].set(m_pos[2] + _LID_BOTTOM_Z + 0.06)
-    still = jnp.max(jnp.abs(d.qvel[env.robot.arm_dof])) < _STILL
 
     Ph = scripted.Phase
     return [
@@ -310,10 +308,6 @@ def _mug_phases(task, env, state, p) -> list[scripted.Phase]:
         # The grasp and the carry.
         Ph(hover, rot_g, -1.0, 0.01, 0.1, 60),  # hover
         Ph(grasp, rot_g, -1.0, 0.003, 0.05, 40),  # descend
-        # Still, before closing: after the hover's wrist turn (up to 2.5 rad of joint 7) the arm
-        # went on turning in the OSC's nullspace, the hand drifted 1.1-1.4 cm off the 7 mm bar
-        # while the fingers closed, and they closed on air (D2 seed 3 episode 7, seed 4 episode 1).
-        Ph(grasp, rot_g, -1.0, 0.003, 0.05, 25, reached=still),  # settle
         Ph(grasp, rot_g, 1.0, timeout=8),  # grasp
         Ph(eef_pos.at[2].add(lift_z - mug[2]), eef_rot, 1.0, 0.01, 1.0, 30),  # lift
         Ph(eef_for(pre), rot_carry, 1.0, timeout=100, speed=0.6,
@@ -443,7 +437,10 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     assert len(phases) == N_PHASES, len(phases)  # at trace time
     action, script = scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
     # A handle grasp that closed on air is tried again from the hover (the grasp re-chosen there
-    # for the mug as it now stands), rather than carrying nothing through the other stages.
+    # for the mug as it now stands), rather than carrying nothing through the other stages. After
+    # the hover's wrist turn (up to 2.5 rad of joint 7) the arm can go on turning in the OSC's
+    # nullspace: the hand drifted 1.1-1.4 cm off the 7 mm bar while the fingers closed (D2 seed
+    # 3 episode 7, seed 4 episode 1). The second try starts with the wrist already turned.
     fingers = jnp.max(jnp.abs(state.data.qpos[env.robot.finger_qpos]))
     missed = (script.phase == _LIFT) & (fingers < _MISSED)
     script = script.replace(
