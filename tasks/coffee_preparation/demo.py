@@ -26,10 +26,13 @@ The pod is carried in beside the open lid, along its hinge axis, where the strai
 sweep the long hand through it (`coffee_demo.pod_phases(lid_lane=True)`: the drawer leaves the
 pod behind the lid's plane when the machine is turned towards the robot).
 
+A handle grasp whose fingers closed on air is tried again from the mug hover (`script_step`).
+
 Scripted success on the CPU (8 episodes per seed, 800 steps; docs/benchmarks.md says what
-fails): D2 27 of 32 over seeds 1-4 (8, 8, 7, 4; 2026-12-18, with the lane; 24 of 32 without it).
-The failures left are two mugs never grasped, two lids not lifted (machines near the base)
-and one lid push unfinished at the 800-step horizon.
+fails): D2 27 of 32 over seeds 1-4 (8, 8, 7, 4; 2026-12-18, with the lane and the retry; 24 of
+32 without the lane). The failures left: one mug never held (the hand drifts off the handle bar
+while the fingers close, on every try), three episodes that end in the mug and lid stages (one
+unstable), and one lid push unfinished at the 800-step horizon.
 """
 
 import jax
