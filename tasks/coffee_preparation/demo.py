@@ -441,9 +441,9 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     action, script = scripted.run_phases(env, state, script, phases, p["speed"], max_pause=3)
     # A handle grasp that closed on air is tried again from the hover (the grasp re-chosen there
     # for the mug as it now stands), rather than carrying nothing through the other stages. After
-    # the hover's wrist turn (up to 2.5 rad of joint 7) the arm can go on turning in the OSC's
-    # nullspace: the hand drifted 1.1-1.4 cm off the 7 mm bar while the fingers closed (D2 seed
-    # 3 episode 7, seed 4 episode 1). The second try starts with the wrist already turned.
+    # the hover's turn of the hand (up to 2.5 rad about the vertical) the arm can go on turning
+    # in the OSC's nullspace: the hand drifted 1.1-1.4 cm off the 7 mm bar while the fingers
+    # closed (D2 seed 3 episode 7, seed 4 episode 1). The second try starts with the hand turned.
     fingers = jnp.max(jnp.abs(state.data.qpos[env.robot.finger_qpos]))
     missed = (script.phase == _LIFT) & (fingers < _MISSED)
     script = script.replace(
