@@ -26,8 +26,9 @@ setsid bash "$(dirname "$0")/table1.sh" runs/table1 500 \
 (
   . "$(dirname "$0")/_gpu_env.sh"
   for t in three_piece_assembly nut_assembly coffee_preparation; do
-    setsid timeout 1500 python3 bench/demo_success.py --task "$t" --variant D2 --episodes "${DEMO_EPISODES:-512}" \
-      --lock runs/demo.lock --out runs/demo.jsonl >"runs/demo_$t.log" 2>&1 </dev/null &
+    setsid timeout 1500 python3 bench/demo_success.py --task "$t" --variant D2 \
+      --episodes "${DEMO_EPISODES:-512}" --lock runs/demo.lock --out runs/demo.jsonl \
+      >"runs/demo_$t.log" 2>&1 </dev/null &
   done
 )
 sleep 3
