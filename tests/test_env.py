@@ -71,18 +71,15 @@ def test_batched_step_equals_one_by_one_and_is_deterministic(env, jit_reset, jit
 
 @pytest.mark.slow
 def test_random_actions_for_100_steps_stay_finite(env, batched):
-    venv, vreset, _ = batched
-
-    @jax.jit
-    def rollout(state, actions):
-        def body(s, a):
-            s = venv.step(s, a)
-            return s, (s.info["unstable"], s.obs["robot0_eef_pos"])
-
-        return jax.lax.scan(body, state, actions)
-
+    # The compiled batched step, called 100 times (a scan would be one more program to compile).
+    venv, vreset, vstep = batched
     actions = jax.random.uniform(jax.random.PRNGKey(2), (100, _B, 7), minval=-1, maxval=1)
-    state, (unstable, eef) = rollout(vreset(jax.random.PRNGKey(3)), actions)
+    state = vreset(jax.random.PRNGKey(3))
+    unstable, eef = [], []
+    for a in actions:
+        state = vstep(state, a)
+        unstable.append(state.info["unstable"])
+        eef.append(state.obs["robot0_eef_pos"])
     assert not np.any(np.asarray(unstable))
     assert np.all(np.isfinite(np.asarray(state.data.qpos)))
     assert np.all(np.isfinite(np.asarray(state.data.qvel)))

@@ -20,6 +20,18 @@ def _ball_free(q):
     return jnp.linalg.norm(q - CENTRE) > 1.0  # a 7-D ball of radius 1 in the middle
 
 
+def test_edges_checked_together_equal_each_edge_alone():
+    """`edges_free` (one checker call for the RRT loop's three edges) gives `edge_free` of each:
+    a blocked edge, a free one, and one whose only collision is its last point."""
+    out = -1.5 * jnp.ones(7) / jnp.sqrt(7.0)  # 1.5 from the centre
+    end = out * 0.99 / 1.5  # radially in, just inside the ball; the 7th of 8 points is outside
+    edges = [(out, -out, 50), (out, out + 0.1, 3), (out, end, 8)]
+    together = rrt.edges_free(_ball_free, edges)
+    alone = [bool(rrt.edge_free(_ball_free, a, b, n)) for a, b, n in edges]
+    assert [bool(x) for x in together] == alone == [False, True, False]
+    assert bool(rrt.edge_free(_ball_free, out, out + (end - out) * 7 / 8, 7))
+
+
 @pytest.fixture(scope="module")
 def plan_toy():
     cfg = rrt.RRTConfig(capacity=256, max_iters=400)

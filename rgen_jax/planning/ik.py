@@ -125,15 +125,44 @@ class IK:
         smallest error. `qpos` (full, optional) places the other bodies (irrelevant to the arm's
         kinematics).
         """
+        (res,) = self.solve_many(rng[None], target_pos[None], target_rot[None], q_init, qpos,
+                                 restarts=(restarts,))  # fmt: skip
+        return res
+
+    def solve_many(
+        self,
+        rngs: jax.Array,
+        target_pos: jax.Array,
+        target_rot: jax.Array,
+        q_init: jax.Array,
+        qpos: jax.Array | None = None,
+        restarts: tuple[int | None, ...] | None = None,
+    ) -> tuple[IKResult, ...]:
+        """`solve` of G targets (`rngs` (G, 2), `target_pos` (G, 3), `target_rot` (G, 3, 3)) from
+        the same q_init, `restarts[g]` random starts for target g, as one vmapped solver: each
+        call site of the solver is a copy in the compiled program. Results equal G `solve`
+        calls with the same keys."""
         cfg = self.config
-        n_rand = cfg.restarts if restarts is None else restarts
-        rand = jax.random.uniform(rng, (n_rand, 7), minval=self.lower, maxval=self.upper)
-        starts = jnp.concatenate([q_init[None], rand])
-        q, pe, re = jax.vmap(lambda s: self._solve_from(s, target_pos, target_rot, qpos))(starts)
+        counts = [cfg.restarts if r is None else r for r in (restarts or (None,) * len(rngs))]
+        if len(counts) != len(rngs):
+            raise ValueError(f"{len(rngs)} targets but {len(counts)} restart counts")
+        starts = jnp.concatenate(
+            [jnp.concatenate([q_init[None], jax.random.uniform(
+                rngs[g], (n, 7), minval=self.lower, maxval=self.upper)])
+             for g, n in enumerate(counts)]
+        )  # fmt: skip
+        group = np.repeat(np.arange(len(counts)), np.add(counts, 1))
+        q, pe, re = jax.vmap(lambda s, p, r: self._solve_from(s, p, r, qpos))(
+            starts, target_pos[group], target_rot[group]
+        )
         ok = (pe < cfg.pos_tol) & (re < cfg.rot_tol)
         score = jnp.where(ok, jnp.linalg.norm(q - q_init, axis=-1), 1e3 + pe + 0.1 * re)
-        best = jnp.argmin(score)
-        return IKResult(q=q[best], pos_err=pe[best], rot_err=re[best], success=ok[best])
+        out, lo = [], 0
+        for n in counts:
+            best = lo + jnp.argmin(score[lo : lo + n + 1])
+            out.append(IKResult(q=q[best], pos_err=pe[best], rot_err=re[best], success=ok[best]))
+            lo += n + 1
+        return tuple(out)
 
 
 def mink_ik(

@@ -122,18 +122,26 @@ class Planner:
         cfg = self.config
         rng_ik, rng_back, rng_rrt = jax.random.split(rng, 3)
         q_now = qpos[self.robot.arm_qpos]
-        sol = self.ik.solve(rng_ik, T_target[:3, 3], T_target[:3, :3], q_now, qpos)
-
+        # The goal's IK, and the IK of backing straight out of a start inside the margin (from
+        # the start alone: a random restart could only give a far posture, which is refused),
+        # as one solver call; the three configurations' clearances as one checker call (each
+        # call site is a copy in the compiled program).
+        pos, rot = self.ik.eef_pose(q_now, qpos)
+        sol, back = self.ik.solve_many(
+            jnp.stack([rng_ik, rng_back]),
+            jnp.stack([T_target[:3, 3], pos - cfg.retreat * rot[:, 2]]),
+            jnp.stack([T_target[:3, :3], rot]),
+            q_now,
+            qpos,
+            restarts=(None, 0),
+        )
         scene = self.checker.scene(qpos, attached)
         distance = self._distance_in
-        d_now, d_goal = distance(scene, q_now), distance(scene, sol.q)
-
-        # A start inside the margin: back straight out first, where that is a short joint move
-        # that leaves the arm clearer (so IK from the start alone: a random restart could only
-        # give a far posture, which is refused).
-        pos, rot = self.ik.eef_pose(q_now, qpos)
-        back = self.ik.solve(rng_back, pos - cfg.retreat * rot[:, 2], rot, q_now, qpos, restarts=0)
-        d_back = distance(scene, back.q)
+        d_now, d_goal, d_back = jax.vmap(lambda q: distance(scene, q))(
+            jnp.stack([q_now, sol.q, back.q])
+        )
+        # A start inside the margin backs straight out first, where that is a short joint move
+        # that leaves the arm clearer.
         retreat = (
             (cfg.retreat > 0)
             & (d_now <= cfg.margin)

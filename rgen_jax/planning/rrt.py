@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -64,13 +65,30 @@ class Plan:
     iterations: jax.Array
 
 
+def _edge_points(a: jax.Array, b: jax.Array, n: int) -> jax.Array:
+    """(n, 7): the n evenly spaced configurations after a, up to and including b."""
+    t = jnp.linspace(0.0, 1.0, n + 1)[1:, None]
+    return a[None] + t * (b - a)[None]
+
+
 def edge_free(free: Callable, a: jax.Array, b: jax.Array, n: int) -> jax.Array:
     """() bool: the n evenly spaced configurations after a, up to and including b, are free.
 
     `a` itself is not checked: it is a tree node (or the start) already accepted.
     """
-    t = jnp.linspace(0.0, 1.0, n + 1)[1:, None]
-    return jnp.all(jax.vmap(free)(a[None] + t * (b - a)[None]))
+    return jnp.all(jax.vmap(free)(_edge_points(a, b, n)))
+
+
+def edges_free(free: Callable, edges: list[tuple[jax.Array, jax.Array, int]]) -> list[jax.Array]:
+    """`edge_free` of several edges `(a, b, n)` through one vmapped call of `free`.
+
+    Each call site of `free` is a copy of the collision checker in the compiled program, so a
+    loop body that checks its edges in one call compiles one copy instead of one per edge.
+    """
+    points = jnp.concatenate([_edge_points(a, b, n) for a, b, n in edges])
+    ok = jax.vmap(free)(points)
+    ends = np.cumsum([0] + [n for _, _, n in edges])
+    return [jnp.all(ok[i:j]) for i, j in zip(ends[:-1], ends[1:], strict=True)]
 
 
 def _new_tree(q0, capacity):
@@ -142,9 +160,10 @@ def plan(
     n_edge = max(1, int(round(cfg.step / cfg.check_res)))
     # The start is not required to be free (a just-lifted object may sit within the margin of
     # the table); every configuration the path adds is.
-    ok_ends = free(q_goal)
-    # The straight line first, checked at 4x the connect resolution.
-    direct = ok_ends & edge_free(free, q_start, q_goal, 4 * cfg.connect_checks)
+    # The straight line first, checked at 4x the connect resolution; its last point is q_goal.
+    line_ok = jax.vmap(free)(_edge_points(q_start, q_goal, 4 * cfg.connect_checks))
+    ok_ends = line_ok[-1]
+    direct = jnp.all(line_ok)
     max_connect = cfg.connect_checks * cfg.check_res
 
     def cond(c):
@@ -157,12 +176,16 @@ def plan(
         q_rand = jax.random.uniform(rng_s, lower.shape, minval=lower, maxval=upper)
         ia = _nearest(a, q_rand)
         q_new = _steer(a.q[ia], q_rand, cfg.step)
-        a, new_i, added = _add(a, q_new, ia, edge_free(free, a.q[ia], q_new, n_edge))
         ib = _nearest(b, q_new)
-        dist = jnp.linalg.norm(b.q[ib] - q_new)
-        joined = added & (dist <= max_connect) & edge_free(free, b.q[ib], q_new, cfg.connect_checks)
         q_ext = _steer(b.q[ib], q_new, cfg.step)
-        b, _, _ = _add(b, q_ext, ib, added & ~joined & edge_free(free, b.q[ib], q_ext, n_edge))
+        # Extend a towards q_rand; join b to q_new, else extend b towards it: the three edges
+        # are checked together (one copy of the collision checker in the loop body).
+        edges = [(a.q[ia], q_new, n_edge), (b.q[ib], q_new, cfg.connect_checks)]
+        new_ok, join_ok, ext_ok = edges_free(free, [*edges, (b.q[ib], q_ext, n_edge)])
+        a, new_i, added = _add(a, q_new, ia, new_ok)
+        dist = jnp.linalg.norm(b.q[ib] - q_new)
+        joined = added & (dist <= max_connect) & join_ok
+        b, _, _ = _add(b, q_ext, ib, added & ~joined & ext_ok)
         joint = jnp.where(joined, jnp.stack([new_i, ib]), joint)
         # Swap roles unless joined (keep the orientation that `joint` refers to).
         swap = ~joined
