@@ -92,7 +92,8 @@ def make_episode_fn(task, env, policy=None, mesh=None):
 
 
 def collect(task, num: int, batch: int, seed: int, max_attempts: int, log=print):
-    """Run batches until `num` successful episodes; returns (demos, attempts, successes)."""
+    """Run batches until `num` successful episodes; returns (demos, attempts, successes,
+    unstable episodes)."""
     env = task.make_env()
     episode = make_episode_fn(task, env)
     rng = jax.random.PRNGKey(seed)
