@@ -38,7 +38,7 @@ def _plan_program(task, batch):
     env = task.make_env()
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     qpos = jax.vmap(lambda k: env.reset(k).data.qpos)(keys)
-    # Targets 10-20 cm in front of and above the reset hand, pointing down.
+    # Targets in the 10 cm cube from (0.45, 0, 1.05) m (world frame), pointing down.
     pos = jnp.asarray([0.45, 0.0, 1.05]) + jax.random.uniform(keys[0], (batch, 3), maxval=0.1)
     down = jnp.asarray(np.diag([1.0, -1.0, -1.0]), jnp.float32)
     targets = jax.vmap(lambda p: geometry.pose_matrix(p, down))(pos)

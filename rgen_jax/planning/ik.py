@@ -146,11 +146,11 @@ class IK:
         counts = [cfg.restarts if r is None else r for r in (restarts or (None,) * len(rngs))]
         if len(counts) != len(rngs):
             raise ValueError(f"{len(rngs)} targets but {len(counts)} restart counts")
-        starts = jnp.concatenate(
-            [jnp.concatenate([q_init[None], jax.random.uniform(
-                rngs[g], (n, 7), minval=self.lower, maxval=self.upper)])
-             for g, n in enumerate(counts)]
-        )  # fmt: skip
+        rand = [
+            jax.random.uniform(rng, (n, 7), minval=self.lower, maxval=self.upper)
+            for rng, n in zip(rngs, counts, strict=True)
+        ]
+        starts = jnp.concatenate([jnp.concatenate([q_init[None], r]) for r in rand])
         group = np.repeat(np.arange(len(counts)), np.add(counts, 1))
         q, pe, re = jax.vmap(lambda s, p, r: self._solve_from(s, p, r, qpos))(
             starts, target_pos[group], target_rot[group]
