@@ -24,9 +24,10 @@ def main(argv=None):
         row["generate"] = json.loads(stats.read_text())
     hist = run / "models" / "history.json"
     if hist.exists():
+        # Per model a list of evaluation records (step, losses, validation metrics): the last.
         row["bc_final"] = {
-            name: {k: v[-1] if isinstance(v, list) and v else v for k, v in h.items()}
-            for name, h in json.loads(hist.read_text()).items()
+            name: records[-1] if records else {}
+            for name, records in json.loads(hist.read_text()).items()
         }
     if args.log and pathlib.Path(args.log).exists():
         text = pathlib.Path(args.log).read_text()
