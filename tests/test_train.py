@@ -1,6 +1,9 @@
 """train.py end to end on the smoke preset; resumption; checkpoints; evaluate.py; bad input."""
 
 import json
+import pathlib
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -60,6 +63,27 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
 
 
 @pytest.mark.slow
+@pytest.mark.slow
+def test_table1_summary_reads_a_finished_run(smoke_run):
+    """bench/table1_summary.py (the GPU Table 1 job's one line per task) on a real run directory:
+    the last validation record of every model, per-model times from the log, the results."""
+    log = smoke_run.parent / "train.log"
+    log.write_text("[train] pose/grasp_needle: 2.5 s\n[train] skill/thread: 1.0 s\n")
+    script = pathlib.Path(__file__).parent.parent / "bench" / "table1_summary.py"
+    out = subprocess.run(
+        [sys.executable, str(script), str(smoke_run), str(smoke_run / "eval"), "--log", str(log)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    row = json.loads(out)
+    history = json.loads((smoke_run / "models" / "history.json").read_text())
+    assert row["bc_final"] == {name: records[-1] for name, records in history.items()}
+    assert row["bc_wall_s"] == {"pose/grasp_needle": 2.5, "skill/thread": 1.0}
+    assert set(row["results"]) == {"hsp_priv", "hsp", "hsp_replan"}
+    assert row["generate"] == json.loads((smoke_run / "generated.stats.json").read_text())
+
+
 def test_generated_skill_data_starts_each_skill_at_its_initiation_pose(smoke_run):
     """Skill mode: each stage's connect segment ends at the planned initiation pose (within the
     joint controller's settling error) and the first skill grasps the needle."""
