@@ -110,6 +110,13 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     lower_2 = eef_pos + lateral_2 + jnp.array([0.0, 0.0, down_2])
     retreat_2 = eef_pos.at[2].set(table + _CLEAR + 0.1)
 
+    # To piece_1's hover over the top of piece_2 (it stands 0.16 m, a hand start only 4 cm above
+    # it): the straight way down from the start knocked piece_2 over where it stood between (D2
+    # seed 11, episodes 5 and 13 of 16). High until over the grasp, then down to the hover.
+    above_1 = grasp_1.at[2].add(p["hover_dz"])
+    over_1 = jnp.linalg.norm((grasp_1 - eef_pos)[:2]) < 0.02
+    above_1 = jnp.where(over_1, above_1, above_1.at[2].max(table + _CLEAR + 0.02))
+
     aligned_1 = (jnp.linalg.norm(hover_1 - p1) < 0.002) & (jnp.abs(turn_1) < 0.03)
     aligned_2 = (jnp.linalg.norm(hover_2 - p2) < 0.0015) & (jnp.abs(turn_2) < 0.015)
     opened = scripted.fingers_open(env, state, 0.03)  # pads clear of the piece
@@ -119,7 +126,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
 
     Ph = scripted.Phase
     phases = [
-        Ph(grasp_1.at[2].add(p["hover_dz"]), rot_g1, -1.0, 0.01, 0.1, 50),  # HOVER_1
+        Ph(above_1, rot_g1, -1.0, 0.01, 0.1, 50, reached=over_1),  # HOVER_1
         Ph(grasp_1, rot_g1, -1.0, 0.003, 0.05, 30),  # DESCEND_1
         Ph(grasp_1, rot_g1, 1.0, timeout=8),  # GRASP_1
         Ph(
