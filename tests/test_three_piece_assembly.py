@@ -154,22 +154,40 @@ def test_stages_and_registry():
 @pytest.mark.slow
 def test_scripted_demo_assembles_in_stage_order():
     """A D2 episode of the scripted demonstrator (succeeds at step 389; the rate is measured on
-    the GPU, bench/demo_success.py): each
-    stage's signal rises in order (piece_1 grasped, then inserted, piece_2 grasped, then the
-    task succeeds), with no blow-up."""
+    the GPU, bench/demo_success.py): each stage's signal rises in order (piece_1 grasped, then
+    inserted, piece_2 grasped, then the task succeeds), with no blow-up. Beside it, a reset with
+    piece_2 standing between the hand's start and piece_1 (D2 seed 11, episode 5): the hand goes
+    to piece_1 over it, so piece_2 stands untouched until it is grasped (the straight way down
+    knocked it over)."""
     task = tasks.make(
         "three_piece_assembly", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
     )
 
     def stage_signals(task, state):
         d = state.data
-        return jnp.stack([task.piece_1_grasped(d), task.first_piece_assembled(d),
-                          task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
+        stages = jnp.stack([task.piece_1_grasped(d), task.first_piece_assembled(d),
+                            task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
+        p2 = d.xpos[task.piece_2_body]
+        upright = d.xmat[task.piece_2_body].reshape(3, 3)[2, 2]
+        return stages, jnp.concatenate([p2[:2], upright[None]])
 
-    keys = jax.random.split(jax.random.PRNGKey(4), 16)[:1]
-    signals, unstable = scripted_signals(task, stage_signals, keys)
+    keys = jnp.stack(
+        [
+            jax.random.split(jax.random.PRNGKey(4), 16)[0],
+            jax.random.split(jax.random.PRNGKey(11), 16)[5],
+        ]
+    )
+    (signals, piece_2), unstable = scripted_signals(task, stage_signals, keys)
     assert not unstable.any()
-    for sig in signals:  # (T, 4)
-        assert sig.any(axis=0).all(), f"stages reached: {sig.any(axis=0)}"
-        first = [int(np.argmax(sig[:, k])) for k in range(4)]
-        assert first == sorted(first), first
+    sig = signals[0]  # (T, 4)
+    assert sig.any(axis=0).all(), f"stages reached: {sig.any(axis=0)}"
+    first = [int(np.argmax(sig[:, k])) for k in range(4)]
+    assert first == sorted(first), first
+    # The second reset: until piece_2 is first grasped, it neither moves nor tilts.
+    grasp_2 = int(np.argmax(signals[1][:, 2]))
+    assert signals[1][:, 2].any() and grasp_2 > 100, grasp_2
+    moved = np.linalg.norm(piece_2[1, :grasp_2, :2] - piece_2[1, 0, :2], axis=-1).max()
+    assert moved < 0.003 and piece_2[1, :grasp_2, 2].min() > 0.999, (
+        moved,
+        piece_2[1, :grasp_2, 2].min(),
+    )
