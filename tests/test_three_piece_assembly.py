@@ -153,9 +153,9 @@ def test_stages_and_registry():
 
 @pytest.mark.slow
 def test_scripted_demo_assembles_in_stage_order():
-    """A D2 episode of the scripted demonstrator (the rate is measured on
-    the GPU, bench/demo_success.py): each stage's signal rises in order (piece_1 grasped, then
-    inserted, piece_2 grasped, then the task succeeds), with no blow-up. Beside it, a reset with
+    """A D2 episode of the scripted demonstrator (the rate is measured on the GPU,
+    bench/demo_success.py): each stage's signal rises in order (piece_1 grasped, then inserted,
+    piece_2 grasped, then the task succeeds), with no blow-up. Beside it, a reset with
     piece_2 standing between the hand's start and piece_1 (D2 seed 11, episode 5): the hand goes
     to piece_1 over it, so piece_2 stands untouched until it is grasped (the straight way down
     knocked it over)."""

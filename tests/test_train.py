@@ -63,7 +63,6 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
 
 
 @pytest.mark.slow
-@pytest.mark.slow
 def test_table1_summary_reads_a_finished_run(smoke_run):
     """bench/table1_summary.py (the GPU Table 1 job's one line per task) on a real run directory:
     the last validation record of every model, per-model times from the log, the results."""
@@ -84,6 +83,7 @@ def test_table1_summary_reads_a_finished_run(smoke_run):
     assert row["generate"] == json.loads((smoke_run / "generated.stats.json").read_text())
 
 
+@pytest.mark.slow
 def test_generated_skill_data_starts_each_skill_at_its_initiation_pose(smoke_run):
     """Skill mode: each stage's connect segment ends at the planned initiation pose (within the
     joint controller's settling error) and the first skill grasps the needle."""
