@@ -201,18 +201,21 @@ def write_tables(results: dict, out_dir: str | pathlib.Path, meta: dict) -> dict
     return paths
 
 
-def save_videos(env, renderer, qpos: np.ndarray, out_dir, prefix: str, every: int = 2) -> list:
-    """GIFs of traced rollouts: qpos (T, n, nq) -> one GIF per environment, cameras side by side."""
+def save_videos(env, renderer, traces: dict, out_dir, every: int = 2) -> list:
+    """GIFs of traced rollouts: {prefix: qpos (T, n, nq)} -> one GIF per environment,
+    `<prefix>_<i>.gif`, cameras side by side. One compiled renderer serves every trace (the
+    traces share a shape), so three variants cost one compile, not three."""
     import imageio.v3 as iio  # noqa: PLC0415
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     render = jax.jit(jax.vmap(lambda q: renderer.render(env.posed(q))))
     paths = []
-    for i in range(qpos.shape[1]):
-        imgs = jax.device_get(render(qpos[::every, i]))
-        frames = np.concatenate([np.asarray(imgs[c].rgb) for c in renderer.cameras], axis=2)
-        path = out / f"{prefix}_{i}.gif"
-        iio.imwrite(path, frames, duration=100, loop=0)
-        paths.append(path)
+    for prefix, qpos in traces.items():
+        for i in range(qpos.shape[1]):
+            imgs = jax.device_get(render(qpos[::every, i]))
+            frames = np.concatenate([np.asarray(imgs[c].rgb) for c in renderer.cameras], axis=2)
+            path = out / f"{prefix}_{i}.gif"
+            iio.imwrite(path, frames, duration=100, loop=0)
+            paths.append(path)
     return paths

@@ -353,7 +353,6 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
         from rgen_jax.sim import render as render_lib  # noqa: PLC0415
 
         renderer = render_lib.Renderer(task.model, task.cameras)
-        for variant, qpos in traces.items():
-            evaluation.save_videos(policy.env, renderer, qpos, out / "videos", variant)
+        evaluation.save_videos(policy.env, renderer, traces, out / "videos")
     log(f"[evaluate] wrote {', '.join(str(p) for p in paths.values())}")
     return results
