@@ -153,12 +153,13 @@ def test_stages_and_registry():
 
 @pytest.mark.slow
 def test_scripted_demo_assembles_in_stage_order():
-    """A D2 episode of the scripted demonstrator (the rate is measured on the GPU,
-    bench/demo_success.py): each stage's signal rises in order (piece_1 grasped, then inserted,
-    piece_2 grasped, then the task succeeds), with no blow-up. Beside it, a reset with
-    piece_2 standing between the hand's start and piece_1 (D2 seed 11, episode 5): the hand goes
-    to piece_1 over it, so piece_2 stands untouched until it is grasped (the straight way down
-    knocked it over)."""
+    """Two D2 episodes of the scripted demonstrator (the rate is measured on the GPU,
+    bench/demo_success.py), with no blow-up. In the first (D2 seed 11, episode 7) each stage's
+    signal rises in order (piece_1 grasped, then inserted, piece_2 grasped, then the task
+    succeeds) and piece_1 stays within 15 degrees of level in the pads: held 2.5 cm below the
+    ridge's top it swung 50 degrees and the assembly failed. In the second (seed 11, episode 5)
+    piece_2 stands between the hand's start and piece_1: the hand goes to piece_1 over it, so
+    piece_2 stands untouched until it is grasped (the straight way down knocked it over)."""
     task = tasks.make(
         "three_piece_assembly", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
     )
@@ -169,25 +170,31 @@ def test_scripted_demo_assembles_in_stage_order():
                             task.piece_2_grasped(d), state.info["success"]])  # fmt: skip
         p2 = d.xpos[task.piece_2_body]
         upright = d.xmat[task.piece_2_body].reshape(3, 3)[2, 2]
-        return stages, jnp.concatenate([p2[:2], upright[None]])
+        upright_1 = d.xmat[task.piece_1_body].reshape(3, 3)[2, 2]
+        # piece_2's x, y and its z axis's z; piece_1's z axis's z.
+        return stages, jnp.stack([p2[0], p2[1], upright, upright_1])
 
     keys = jnp.stack(
         [
-            jax.random.split(jax.random.PRNGKey(4), 16)[0],
+            jax.random.split(jax.random.PRNGKey(11), 16)[7],
             jax.random.split(jax.random.PRNGKey(11), 16)[5],
         ]
     )
-    (signals, piece_2), unstable = scripted_signals(task, stage_signals, keys)
+    (signals, pieces), unstable = scripted_signals(task, stage_signals, keys)
     assert not unstable.any()
     sig = signals[0]  # (T, 4)
     assert sig.any(axis=0).all(), f"stages reached: {sig.any(axis=0)}"
     first = [int(np.argmax(sig[:, k])) for k in range(4)]
     assert first == sorted(first), first
+    # ... and piece_1 stays level in the pads.
+    held = sig[:, 0]
+    tilt = np.degrees(np.arccos(np.clip(pieces[0, held, 3], -1.0, 1.0))).max()
+    assert tilt < 15.0, tilt
     # The second reset: until piece_2 is first grasped, it neither moves nor tilts.
     grasp_2 = int(np.argmax(signals[1][:, 2]))
     assert signals[1][:, 2].any() and grasp_2 > 100, grasp_2
-    moved = np.linalg.norm(piece_2[1, :grasp_2, :2] - piece_2[1, 0, :2], axis=-1).max()
-    assert moved < 0.003 and piece_2[1, :grasp_2, 2].min() > 0.999, (
+    moved = np.linalg.norm(pieces[1, :grasp_2, :2] - pieces[1, 0, :2], axis=-1).max()
+    assert moved < 0.003 and pieces[1, :grasp_2, 2].min() > 0.999, (
         moved,
-        piece_2[1, :grasp_2, 2].min(),
+        pieces[1, :grasp_2, 2].min(),
     )

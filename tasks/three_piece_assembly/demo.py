@@ -52,7 +52,11 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
     params = {
         "hover_dz": jax.random.uniform(keys[0], (), minval=0.04, maxval=0.08),
         "ridge_dy": jax.random.uniform(keys[1], (), minval=-0.004, maxval=0.004),
-        "grasp_depth": jax.random.uniform(keys[2], (), minval=0.022, maxval=0.028),
+        # Pads 3.4-4 cm below the ridge's top, 2.5 cm above piece_1's centre of mass: at
+        # 2.2-2.8 cm (4 cm above it) piece_1 swung 12-30 degrees in the pads in 4 of 16 D2
+        # episodes (seed 11) and jammed in the hole or tipped at release; deeper, it went in in
+        # all 48 episodes of seeds 4, 7 and 11 (bench/demo_success.py).
+        "grasp_depth": jax.random.uniform(keys[2], (), minval=0.034, maxval=0.040),
         "speed": jax.random.uniform(keys[3], (), minval=0.6, maxval=1.0),
         "carry_dz": jax.random.uniform(keys[4], (), minval=0.0, maxval=0.03),
         "knob_dz": jax.random.uniform(keys[5], (), minval=-0.004, maxval=0.004),
@@ -120,7 +124,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     aligned_1 = (jnp.linalg.norm(hover_1 - p1) < 0.002) & (jnp.abs(turn_1) < 0.03)
     aligned_2 = (jnp.linalg.norm(hover_2 - p2) < 0.0015) & (jnp.abs(turn_2) < 0.015)
     opened = scripted.fingers_open(env, state, 0.03)  # pads clear of the piece
-    # piece_1 hangs from its ridge like a pendulum (its centre of mass 4 cm below the pads), so
+    # piece_1 hangs from its ridge like a pendulum (its centre of mass 2.5 cm below the pads), so
     # it is carried at most at 0.6 of the full speed, or it swings in the grasp.
     carry_speed = jnp.minimum(p["speed"], 0.6)
 
