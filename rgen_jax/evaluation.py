@@ -65,7 +65,9 @@ def make_rollout(
 
 def episode_keys(seed: int, start: int, n: int) -> jax.Array:
     """PRNG keys of episodes start..start+n-1 of `seed`: each episode's key depends on its index
-    alone, so results do not depend on the batch size or the number of devices."""
+    alone, so the batch size and the number of devices change no episode's randomness (the
+    compiled programs still differ by float round-off, which a long closed loop can amplify in
+    single episodes)."""
     base = jax.random.PRNGKey(seed)
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(np.arange(start, start + n))
 

@@ -319,7 +319,7 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
                   force=False, devices=None, log=print, batch=None) -> dict | None:  # fmt: skip
     """Evaluate the run's policy; `batch` (default `eval_batch`) environments per jitted call,
     pooled over variants and seeds; with several devices it is rounded up to a multiple of
-    them (episode keys do not depend on the batch, so the results do not change)."""
+    them (episode keys do not depend on the batch: `evaluation.episode_keys`)."""
     cfg = run.cfg
     out = pathlib.Path(out_dir) if out_dir else run.eval
     if (out / "results.json").exists() and not force:
