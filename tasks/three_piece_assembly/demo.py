@@ -53,7 +53,7 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
         "hover_dz": jax.random.uniform(keys[0], (), minval=0.04, maxval=0.08),
         "ridge_dy": jax.random.uniform(keys[1], (), minval=-0.004, maxval=0.004),
         # Pads 3.4-4 cm below the ridge's top, 2.5 cm above piece_1's centre of mass: at
-        # 2.2-2.8 cm (4 cm above it) piece_1 swung 12-30 degrees in the pads in 4 of 16 D2
+        # 2.2-2.8 cm (4 cm above it) piece_1 swung 12-50 degrees in the pads in 4 of 16 D2
         # episodes (seed 11) and jammed in the hole or tipped at release; deeper, it went in in
         # all 48 episodes of seeds 4, 7 and 11 (bench/demo_success.py).
         "grasp_depth": jax.random.uniform(keys[2], (), minval=0.034, maxval=0.040),
