@@ -17,6 +17,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _lock import timed_section
 
 import tasks
 from rgen_jax.datagen import skill
@@ -33,6 +34,9 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", help="append one JSON line per batch size")
+    p.add_argument(
+        "--lock", help="flock this file around the warm-up and timed calls (parallel jobs)"
+    )
     args = p.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")
     task = tasks.make(args.task, args.variant)
@@ -54,13 +58,14 @@ def main(argv=None):
         t0 = time.perf_counter()
         compiled = fn.lower(keys).compile()
         compile_s = time.perf_counter() - t0
-        jax.block_until_ready(compiled(keys))
         walls, outs = [], []
-        for r in range(args.repeats):
-            keys = jax.random.split(jax.random.PRNGKey(args.seed + 1 + r), batch)
-            t0 = time.perf_counter()
-            outs.append(jax.device_get(compiled(keys)))
-            walls.append(time.perf_counter() - t0)
+        with timed_section(args.lock):
+            jax.block_until_ready(compiled(keys))
+            for r in range(args.repeats):
+                keys = jax.random.split(jax.random.PRNGKey(args.seed + 1 + r), batch)
+                t0 = time.perf_counter()
+                outs.append(jax.device_get(compiled(keys)))
+                walls.append(time.perf_counter() - t0)
         ok = np.concatenate([o[0] for o in outs])
         diag = {k: np.concatenate([o[1][k] for o in outs]) for k in outs[0][1]}
         # Reset (and forward kinematics) is part of each call but tiny next to the planning.

@@ -22,11 +22,8 @@ for mode in skill mimicgen; do
   run gen_cp_$mode python3 bench/gen_rates.py --task coffee_preparation --mode $mode \
     --source "$src/coffee_preparation_D0.hdf5" --batch 256 --work /tmp/gen_cp_$mode
 done
-# plan_throughput.py has no --lock: it runs beside the others.
-timeout "${STEP_TIMEOUT:-560}" python3 bench/plan_throughput.py --task coffee \
-  --source "$src/coffee_D0.hdf5" --batch 1024 --repeats 2 --out "$out/results.jsonl" \
-  >"$out/plan_coffee.log" 2>&1 &
-pids+=($!)
+run plan_coffee python3 bench/plan_throughput.py --task coffee \
+  --source "$src/coffee_D0.hdf5" --batch 1024 --repeats 2
 wait_all
 status=$?
 for f in "$out"/*.log; do echo "== $f"; tail -c 1200 "$f"; done
