@@ -60,6 +60,31 @@ def test_rrt_reports_an_impossible_goal(plan_toy):
     assert not bool(res.success)
 
 
+def test_rrt_takes_the_callers_straight_line_check():
+    """`plan(line_ok=...)` (the planner checks the line with its own configurations, one checker
+    call) plans as `plan` checking the line itself; the flags given are the ones used."""
+    cfg = rrt.RRTConfig(capacity=64, max_iters=200)
+    start, goal = -1.5 * jnp.ones(7) / jnp.sqrt(7.0), 1.5 * jnp.ones(7) / jnp.sqrt(7.0)
+    line_ok = jax.vmap(_ball_free)(rrt.edge_points(start, goal, rrt.line_points(cfg)))
+    assert not bool(jnp.all(line_ok)) and bool(line_ok[-1])  # blocked in the middle only
+
+    @jax.jit
+    def plans(key, given):
+        def one(flags):
+            return rrt.plan(key, start, goal, _ball_free, LOWER, UPPER, cfg, line_ok=flags)
+
+        return rrt.plan(key, start, goal, _ball_free, LOWER, UPPER, cfg), one(line_ok), one(given)
+
+    itself, given, all_free = plans(jax.random.PRNGKey(0), jnp.ones_like(line_ok))
+    assert bool(itself.success) and int(itself.iterations) > 0
+    for a, b in zip(jax.tree.leaves(itself), jax.tree.leaves(given), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # A line reported free is taken as it is: no RRT iteration, the straight path.
+    assert int(all_free.iterations) == 0 and bool(all_free.success)
+    straight = jnp.linspace(0.0, 1.0, cfg.waypoints)[:, None] * (goal - start) + start
+    np.testing.assert_allclose(np.asarray(all_free.path), np.asarray(straight), atol=1e-6)
+
+
 def test_joint_targets_respect_the_speed_limit():
     path = jnp.array([[0.0] * 7, [0.5] + [0.0] * 6, [0.5, 0.3] + [0.0] * 5])
     targets, needed = rrt.to_joint_targets(path, 0.1, 12)

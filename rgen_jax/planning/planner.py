@@ -124,8 +124,9 @@ class Planner:
         q_now = qpos[self.robot.arm_qpos]
         # The goal's IK, and the IK of backing straight out of a start inside the margin (from
         # the start alone: a random restart could only give a far posture, which is refused),
-        # as one solver call; the three configurations' clearances as one checker call (each
-        # call site is a copy in the compiled program).
+        # as one solver call; the three configurations' clearances and the straight lines to the
+        # goal from both candidate starts (the RRT tries the line first) as one checker call
+        # (each call site is a copy in the compiled program).
         pos, rot = self.ik.eef_pose(q_now, qpos)
         sol, back = self.ik.solve_many(
             jnp.stack([rng_ik, rng_back]),
@@ -137,9 +138,15 @@ class Planner:
         )
         scene = self.checker.scene(qpos, attached)
         distance = self._distance_in
-        d_now, d_goal, d_back = jax.vmap(lambda q: distance(scene, q))(
-            jnp.stack([q_now, sol.q, back.q])
-        )
+        n_line = rrt_lib.line_points(cfg.rrt)
+        d = jax.vmap(lambda q: distance(scene, q))(
+            jnp.concatenate([
+                jnp.stack([q_now, sol.q, back.q]),
+                rrt_lib.edge_points(q_now, sol.q, n_line),
+                rrt_lib.edge_points(back.q, sol.q, n_line),
+            ])
+        )  # fmt: skip
+        d_now, d_goal, d_back = d[0], d[1], d[2]
         # A start inside the margin backs straight out first, where that is a short joint move
         # that leaves the arm clearer.
         retreat = (
@@ -155,10 +162,15 @@ class Planner:
             jnp.minimum(d_start, d_goal) - 1e-3, cfg.margin - cfg.end_slack, cfg.margin
         )
 
+        d_line = jnp.where(retreat, d[3 + n_line :], d[3 : 3 + n_line])
+
         def free(q):
             return distance(scene, q) > clearance
 
-        plan = rrt_lib.plan(rng_rrt, q_start, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt)
+        plan = rrt_lib.plan(
+            rng_rrt, q_start, sol.q, free, self.ik.lower, self.ik.upper, cfg.rrt,
+            line_ok=d_line > clearance,
+        )  # fmt: skip
         line = jnp.linspace(0.0, 1.0, cfg.rrt.waypoints)[:, None] * (sol.q - q_start) + q_start
         path = jnp.where(plan.success, plan.path, line)
         # The retreat leg (none where q_start is q_now: a zero-length first segment).

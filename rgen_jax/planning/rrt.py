@@ -65,7 +65,7 @@ class Plan:
     iterations: jax.Array
 
 
-def _edge_points(a: jax.Array, b: jax.Array, n: int) -> jax.Array:
+def edge_points(a: jax.Array, b: jax.Array, n: int) -> jax.Array:
     """(n, 7): the n evenly spaced configurations after a, up to and including b."""
     t = jnp.linspace(0.0, 1.0, n + 1)[1:, None]
     return a[None] + t * (b - a)[None]
@@ -76,7 +76,7 @@ def edge_free(free: Callable, a: jax.Array, b: jax.Array, n: int) -> jax.Array:
 
     `a` itself is not checked: it is a tree node (or the start) already accepted.
     """
-    return jnp.all(jax.vmap(free)(_edge_points(a, b, n)))
+    return jnp.all(jax.vmap(free)(edge_points(a, b, n)))
 
 
 def edges_free(free: Callable, edges: list[tuple[jax.Array, jax.Array, int]]) -> list[jax.Array]:
@@ -85,7 +85,7 @@ def edges_free(free: Callable, edges: list[tuple[jax.Array, jax.Array, int]]) ->
     Each call site of `free` is a copy of the collision checker in the compiled program, so a
     loop body that checks its edges in one call compiles one copy instead of one per edge.
     """
-    points = jnp.concatenate([_edge_points(a, b, n) for a, b, n in edges])
+    points = jnp.concatenate([edge_points(a, b, n) for a, b, n in edges])
     ok = jax.vmap(free)(points)
     ends = np.cumsum([0] + [n for _, _, n in edges])
     return [jnp.all(ok[i:j]) for i, j in zip(ends[:-1], ends[1:], strict=True)]
@@ -146,6 +146,11 @@ def _resample(points: jax.Array, n_valid: jax.Array, n_out: int) -> jax.Array:
     return jnp.where(n_valid >= 2, out, jnp.broadcast_to(points[0], out.shape))
 
 
+def line_points(config: RRTConfig) -> int:
+    """Configurations checked along the straight start-goal line: 4x the connect resolution."""
+    return 4 * config.connect_checks
+
+
 def plan(
     rng: jax.Array,
     q_start: jax.Array,
@@ -154,14 +159,22 @@ def plan(
     lower: jax.Array,
     upper: jax.Array,
     config: RRTConfig = RRTConfig(),
+    line_ok: jax.Array | None = None,
 ) -> Plan:
-    """A collision-free joint-space path from q_start to q_goal (`free(q) -> bool`)."""
+    """A collision-free joint-space path from q_start to q_goal (`free(q) -> bool`).
+
+    `line_ok`: `free` of the straight line's points, `edge_points(q_start, q_goal,
+    line_points(config))`, where the caller checked them together with its own configurations
+    (each call site of `free` is a copy of the collision checker in the compiled program);
+    None: checked here.
+    """
     cfg = config
     n_edge = max(1, int(round(cfg.step / cfg.check_res)))
     # The start is not required to be free (a just-lifted object may sit within the margin of
     # the table); every configuration the path adds is.
     # The straight line first, checked at 4x the connect resolution; its last point is q_goal.
-    line_ok = jax.vmap(free)(_edge_points(q_start, q_goal, 4 * cfg.connect_checks))
+    if line_ok is None:
+        line_ok = jax.vmap(free)(edge_points(q_start, q_goal, line_points(cfg)))
     ok_ends = line_ok[-1]
     direct = jnp.all(line_ok)
     max_connect = cfg.connect_checks * cfg.check_res
