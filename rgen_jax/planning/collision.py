@@ -7,7 +7,8 @@ every sphere keeps `margin` from every obstacle (analytic signed distances). A g
 carried rigidly: passing its body as `attached` moves its geoms from the obstacles to the robot,
 as their covering spheres, fixed in the hand frame. Everything is pure JAX: `distance` works
 inside `jit`/`vmap`. The obstacles of a query (`scene`) are computed once; each checked
-configuration then costs one forward-kinematics pass of the arm (`free_in`).
+configuration then costs one forward-kinematics pass of the robot's bodies alone
+(`planning.kinematics`, `free_in`).
 """
 
 import jax
@@ -17,6 +18,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from rgen_jax.planning import kinematics
 from rgen_jax.sim import controller as ctl
 
 _BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
@@ -128,6 +130,18 @@ class CollisionChecker:
             center=jnp.asarray(np.array(center), jnp.float32),
             radius=jnp.asarray(radius, jnp.float32),
         )
+        # Each checked configuration places the robot's bodies alone (not the whole scene).
+        self._fk = kinematics.ArmKinematics(model, self.robot.root_body)
+        self._hand_row = self._fk.index[self.hand_body]
+        # The spheres as runs of one body each (in order): a run's centres are placed by its
+        # body's pose broadcast, where a gather of one pose per sphere ran the RRT's checks 25 %
+        # slower on a CPU.
+        runs, start = [], 0
+        for i in range(1, len(body) + 1):
+            if i == len(body) or body[i] != body[start]:
+                runs.append((self._fk.index[body[start]], np.asarray(center[start:i], np.float32)))
+                start = i
+        self._runs = runs
         paired = set(model.pair_geom1.tolist()) | set(model.pair_geom2.tolist())
         obstacles = [
             g
@@ -182,14 +196,14 @@ class CollisionChecker:
     def distance_in(self, scene: Scene, q: jax.Array) -> jax.Array:
         """() smallest signed distance (m) between the robot at arm joints `q` (7,) and any
         obstacle of `scene` (`CollisionChecker.scene`)."""
-        d = self.kinematics(q, scene.qpos)
+        pos, rot, _ = self._fk.body_poses(scene.qpos.at[self.robot.arm_qpos].set(q))
         s = self.spheres
-        centers = d.xpos[s.body] + jnp.einsum(
-            "nij,nj->ni", d.xmat[s.body].reshape(-1, 3, 3), s.center
+        centers = jnp.concatenate(
+            [pos[k][None] + jnp.sum(rot[k][None] * c[:, None, :], axis=-1) for k, c in self._runs]
         )
         # The attached object's covering spheres ride with the hand.
-        h_rot = d.xmat[self.hand_body].reshape(3, 3)
-        carried = d.xpos[self.hand_body] + scene.carried @ h_rot.T
+        h = self._hand_row
+        carried = pos[h] + jnp.sum(rot[h] * scene.carried[..., None, :], axis=-1)
         centers = jnp.concatenate([centers, carried.reshape(-1, 3)])
         radius = jnp.concatenate([s.radius, scene.carried_radius.reshape(-1)])
         # (N spheres, M obstacles) signed distances.

@@ -17,9 +17,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
 from rgen_jax import geometry
+from rgen_jax.planning import kinematics
 from rgen_jax.sim import controller as ctl
 
 
@@ -70,35 +70,34 @@ class IK:
     def __init__(self, model: mujoco.MjModel, config: IKConfig = IKConfig()):
         self.config = config
         self.robot = ctl.RobotIndex.from_model(model)
-        self.mjx_model = mjx.put_model(model)
-        self._data0 = mjx.make_data(model)
+        # The robot's kinematics alone (the solver's loop need not place the scene's objects).
+        self._fk = kinematics.ArmKinematics(model, self.robot.root_body)
+        self._qpos0 = jnp.asarray(model.qpos0, jnp.float32)
         self.lower = jnp.asarray(model.jnt_range[model.dof_jntid[self.robot.arm_dof], 0])
         self.upper = jnp.asarray(model.jnt_range[model.dof_jntid[self.robot.arm_dof], 1])
 
-    def fk(self, q: jax.Array, qpos: jax.Array | None = None) -> mjx.Data:
-        """Kinematics (and com_pos, for Jacobians) with the arm at q; other joints from qpos."""
-        base = self._data0.qpos if qpos is None else qpos
-        d = self._data0.replace(qpos=base.at[self.robot.arm_qpos].set(q))
-        d = mjx.kinematics(self.mjx_model, d)
-        return mjx.com_pos(self.mjx_model, d)
+    def fk(self, q: jax.Array, qpos: jax.Array | None = None):
+        """grip_site's world position (3,) and rotation (3, 3) and its position and rotation
+        Jacobians (3, 7) w.r.t. the arm joints, with the arm at q; other joints from qpos."""
+        base = self._qpos0 if qpos is None else qpos
+        return self._fk.site_pose_jacobian(
+            base.at[self.robot.arm_qpos].set(q), self.robot.eef_site, self.robot.arm_qpos
+        )
 
     def eef_pose(self, q: jax.Array, qpos: jax.Array | None = None):
-        d = self.fk(q, qpos)
-        site = self.robot.eef_site
-        return d.site_xpos[site], d.site_xmat[site].reshape(3, 3)
+        pos, rot, _, _ = self.fk(q, qpos)
+        return pos, rot
 
-    def _error(self, d, target_pos, target_rot):
-        site = self.robot.eef_site
-        pos, rot = d.site_xpos[site], d.site_xmat[site].reshape(3, 3)
+    @staticmethod
+    def _error(pos, rot, target_pos, target_rot):
         return target_pos - pos, geometry.mat_to_axis_angle(target_rot @ rot.T)
 
     def _solve_from(self, q0, target_pos, target_rot, qpos):
         cfg = self.config
 
         def body(q, _):
-            d = self.fk(q, qpos)
-            e_pos, e_rot = self._error(d, target_pos, target_rot)
-            jacp, jacr = ctl.eef_jacobian(self.robot, d)
+            pos, rot, jacp, jacr = self.fk(q, qpos)
+            e_pos, e_rot = self._error(pos, rot, target_pos, target_rot)
             J = jnp.concatenate([jacp, jacr])
             e = jnp.concatenate([e_pos, e_rot])
             dq = J.T @ jnp.linalg.solve(J @ J.T + cfg.damping**2 * jnp.eye(6), e)
@@ -106,7 +105,7 @@ class IK:
             return jnp.clip(q + dq, self.lower, self.upper), None
 
         q, _ = jax.lax.scan(body, q0, None, length=cfg.iterations)
-        e_pos, e_rot = self._error(self.fk(q, qpos), target_pos, target_rot)
+        e_pos, e_rot = self._error(*self.eef_pose(q, qpos), target_pos, target_rot)
         return q, jnp.linalg.norm(e_pos), jnp.linalg.norm(e_rot)
 
     def solve(
