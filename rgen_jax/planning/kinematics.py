@@ -7,7 +7,7 @@ every checked configuration (tens per RRT iteration) and every solver iteration.
 repeats MuJoCo's forward kinematics (`mj_kinematics`: body offset, then each joint of the body,
 hinge about its anchor or slide along its axis, relative to `qpos0`) for the robot's subtree of a
 fixed base, unrolled over its dozen bodies: a far smaller program than the whole scene's
-kinematics, to compile and to run. `tests/test_kinematics.py` checks it against C MuJoCo.
+kinematics, to compile and to run. `tests/test_planning_kinematics.py` checks it against C MuJoCo.
 """
 
 import jax
@@ -23,17 +23,6 @@ def _quat_mat(quat: np.ndarray) -> np.ndarray:
     out = np.zeros(9)
     mujoco.mju_quat2Mat(out, np.asarray(quat, np.float64))
     return out.reshape(3, 3)
-
-
-# The 3x3 products as broadcast multiply-adds: XLA fuses them into the surrounding elementwise
-# code, where a dot of 3x3 matrices (batched over the checked configurations) is a library call
-# of its own on a CPU and a kernel of its own on a GPU.
-def _mm(a, b):
-    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
-
-
-def _mv(a, v):
-    return jnp.sum(a * v[None, :], axis=1)
 
 
 def _axis_angle(axis: np.ndarray, angle: jax.Array) -> jax.Array:
@@ -112,15 +101,15 @@ class ArmKinematics:
                 (self._base_pos, self._base_rot) if parent < 0 else (pos[parent], rot[parent])
             )
             offset, offset_rot = self._offset[k]
-            p = p_pos + _mv(p_rot, offset)
-            r = _mm(p_rot, offset_rot)
+            p = p_pos + p_rot @ offset
+            r = p_rot @ offset_rot
             for kind, adr, q0, axis, anchor_local in self._joints[k]:
-                world_axis = _mv(r, axis)
-                anchor = p + _mv(r, anchor_local)
+                world_axis = r @ axis
+                anchor = p + r @ anchor_local
                 axes[adr] = (world_axis, anchor)
                 if kind == _HINGE:
-                    r = _mm(r, _axis_angle(axis, qpos[adr] - q0))
-                    p = anchor - _mv(r, anchor_local)
+                    r = r @ _axis_angle(axis, qpos[adr] - q0)
+                    p = anchor - r @ anchor_local
                 else:
                     p = p + world_axis * (qpos[adr] - q0)
             pos.append(p)
@@ -156,8 +145,8 @@ class ArmKinematics:
                 f"qpos addresses {off} are no hinge joints between the site and the world"
             )
         pos, rot, axes = self.body_poses(qpos)
-        p = pos[row] + _mv(rot[row], s_pos)
-        r = _mm(rot[row], s_rot)
+        p = pos[row] + rot[row] @ s_pos
+        r = rot[row] @ s_rot
         axis = jnp.stack([axes[int(a)][0] for a in qpos_adr])
         anchor = jnp.stack([axes[int(a)][1] for a in qpos_adr])
         jacp = jnp.cross(axis, p[None] - anchor)
