@@ -19,6 +19,7 @@ from mujoco import mjx
 
 from rgen_jax.sim import contacts
 from rgen_jax.sim import placement as placement_lib
+from rgen_jax.sim import scene as scene_lib
 from rgen_jax.sim.env import Env, EnvConfig
 
 PAD_GEOMS = ("finger1_pad_collision", "finger2_pad_collision")
@@ -70,6 +71,9 @@ class Task(abc.ABC):
     horizon: int = 400
     cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
     variants: tuple[str, ...] = ("D0", "D1", "D2")
+    # Contact pairs whose parameters deliberately differ from the geoms' mixing rule, each with
+    # its reason (`rgen_jax.sim.scene`); every other pair gets what MuJoCo would mix.
+    contact_deviations: tuple[scene_lib.ContactDeviation, ...] = ()
 
     def __init__(
         self,
@@ -84,7 +88,7 @@ class Task(abc.ABC):
         self.variant = variant
         if scene is not None:
             self.scene = pathlib.Path(scene)
-        self.model = mujoco.MjModel.from_xml_path(str(self.scene))
+        self.model = scene_lib.load_scene(self.scene, self.contact_deviations)
         self.env_config = env_config or EnvConfig(horizon=self.horizon, cameras=self.cameras)
         self._pads = [contacts.geom_ids(self.model, (g,)) for g in PAD_GEOMS]
         self.resolve(self.model)

@@ -11,9 +11,9 @@ N_STAVES = 16  # staves of the pod holder (robosuite: 64)
 R_IN = 0.025  # holder inner radius (robosuite)
 T = 0.00225  # stave half thickness (radial)
 HALF_TAN = R_IN * math.tan(math.pi / N_STAVES) + 0.0006  # closes the gaps between staves
-# Pad-pod contacts: the 6.7 g pod squeezed by the default (0.02 s) pair solref sinks 6 mm into the
-# pads and squirts out; stiffer contacts hold it, torsional friction (condim 4) keeps it upright.
-PAD_PAIR = 'condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"'
+# Extra attributes of the pad-pod <pair>s; the contact parameters come from the geoms and the
+# task's declared deviations (tasks/coffee/task.py, rgen_jax/sim/scene.py).
+PAD_PAIR = ""
 N_RIM = 8  # spheres of the pod rim
 R_RIM, RIM_SPHERE, RIM_Z = 0.0218, 0.0025, 0.0214  # outer reach 0.0243 (robosuite's rim)
 
@@ -59,7 +59,7 @@ def pod_pairs(pad_pair: str = PAD_PAIR) -> list[str]:
         )
     for g in ["coffee_pod_body"] + [f"coffee_pod_rim_{i}" for i in range(0, N_RIM, 2)]:
         for f in ["finger1_pad_collision", "finger2_pad_collision"]:
-            pairs.append(f'    <pair geom1="{g}" geom2="{f}" {pad_pair}/>')
+            pairs.append(f'    <pair geom1="{g}" geom2="{f}"{" " + pad_pair if pad_pair else ""}/>')
     return pairs
 
 

@@ -28,12 +28,12 @@
   <!-- defaults -->
   <default>
     <default class="machine">
-      <geom contype="0" conaffinity="0" density="1000" friction="0.95 0.3 0.1"
+      <geom contype="0" conaffinity="0" density="1000" friction="0.95 0.3 0.1" condim="4"
             solref="0.001 1" solimp="0.998 0.998 0.001" material="machine"/>
     </default>
     <default class="pod">
-      <geom contype="0" conaffinity="0" density="170" friction="1 1 1" solref="0.001 1"
-            solimp="0.998 0.998 0.001" material="pod"/>
+      <geom contype="0" conaffinity="0" density="170" friction="1 1 1" condim="4"
+            solref="0.001 1" solimp="0.998 0.998 0.001" material="pod"/>
     </default>
   </default>
   <!-- /defaults -->
@@ -84,7 +84,7 @@
         <joint name="coffee_machine_lid_hinge" type="hinge" axis="1 0 0" pos="0 -0.044 0"
                range="0 2.0943951" damping="0.005" limited="true"/>
         <geom class="machine" name="coffee_machine_lid_main" type="box"
-              size="0.0295 0.044 0.0095" density="300" material="lid"/>
+              size="0.0295 0.044 0.0095" mass="0.091" material="lid"/>
       </body>
     </body>
     <!-- /machine -->
@@ -267,16 +267,16 @@
     <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_13"/>
     <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_14"/>
     <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_15"/>
-    <pair geom1="coffee_pod_body" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_body" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_0" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_0" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_2" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_2" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_4" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_body" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_body" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_0" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_0" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_2" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_2" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_4" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision"/>
     <!-- machine pairs -->
     <pair geom1="coffee_machine_lid_main" geom2="finger1_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger2_collision"/>

@@ -10,6 +10,7 @@ from mujoco import mjx
 
 from rgen_jax.sim import contacts
 from rgen_jax.sim.placement import Placement
+from rgen_jax.sim.scene import ContactDeviation
 from rgen_jax.task import Stage, Task
 
 _PI = math.pi
@@ -39,8 +40,20 @@ def pod_in_holder(pod: jax.Array, holder: jax.Array, lid: jax.Array) -> jax.Arra
     return centred & above_bottom & under_lid
 
 
+# Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py).
+POD_PAD_CONTACTS = (
+    ContactDeviation(
+        "coffee_pod_*", "finger?_pad_collision",
+        reason="stiffer than the mix (solref 0.0055, 0.75): the 6.7 g pod squeezed at the mixed "
+        "stiffness sinks about 6 mm into the pads and squirts out of the pinch; at 0.004 it holds",
+        solref=(0.004, 1.0), solimp=(0.95, 0.99, 0.001),
+    ),
+)
+
+
 class Coffee(Task):
     name = "coffee"
+    contact_deviations = POD_PAD_CONTACTS
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = (
         "coffee_pod",

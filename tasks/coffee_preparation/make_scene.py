@@ -17,13 +17,6 @@ MUG_CENTRE_Y = -0.0225
 MUG_Z = (-0.0386, 0.0418)  # bottom and top of the mug (mug frame)
 MUG_FLOOR_TOP = -0.031
 PADS = ("finger1_pad_collision", "finger2_pad_collision")
-# Pads against the mug: stiffer than Coffee's pad pairs (coffee.PAD_PAIR, solimp 0.95 0.99). Held
-# by its handle, 6.3 cm from its axis, the 11.6 g mug turns the grip: with MuJoCo's default
-# solref/solimp it crept round in the pads by 80 degrees within 70 steps of carrying, with
-# Coffee's by up to 90 degrees over 150 steps in some D2 episodes, with these by at most 12
-# degrees before it is set down (CPU, tasks/coffee_preparation/demo.py).
-PAD_PAIR = 'condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"'
-
 
 def _block(text: str, name: str) -> str:
     """The lines between `<!-- name -->` and `<!-- /name -->` of the Coffee template."""
@@ -74,7 +67,7 @@ def mug_pairs(body: list[str]) -> list[str]:
         for other in ("table_collision", "coffee_machine_base_g0", "coffee_machine_body"):
             pairs.append(f'    <pair geom1="{g}" geom2="{other}"/>')
     for g in body[:-1] + handle:  # the gripper (the floor is out of its reach)
-        pairs += [f'    <pair geom1="{g}" geom2="{p}" {PAD_PAIR}/>' for p in PADS]
+        pairs += [f'    <pair geom1="{g}" geom2="{p}"/>' for p in PADS]
         pairs.append(f'    <pair geom1="{g}" geom2="hand_collision"/>')
     return pairs
 

@@ -24,17 +24,17 @@
   </custom>
   <default>
     <default class="machine">
-      <geom contype="0" conaffinity="0" density="1000" friction="0.95 0.3 0.1"
+      <geom contype="0" conaffinity="0" density="1000" friction="0.95 0.3 0.1" condim="4"
             solref="0.001 1" solimp="0.998 0.998 0.001" material="machine"/>
     </default>
     <default class="pod">
-      <geom contype="0" conaffinity="0" density="170" friction="1 1 1" solref="0.001 1"
-            solimp="0.998 0.998 0.001" material="pod"/>
+      <geom contype="0" conaffinity="0" density="170" friction="1 1 1" condim="4"
+            solref="0.001 1" solimp="0.998 0.998 0.001" material="pod"/>
     </default>
   </default>
   <default>
     <default class="mug">
-      <geom type="box" contype="0" conaffinity="0" density="100" friction="1 1 1"
+      <geom type="box" contype="0" conaffinity="0" density="100" friction="1 1 1" condim="4"
             solref="0.001 1" solimp="0.998 0.998 0.001" margin="0.001" material="mug"/>
     </default>
     <default class="drawer">
@@ -88,7 +88,7 @@
         <joint name="coffee_machine_lid_hinge" type="hinge" axis="1 0 0" pos="0 -0.044 0"
                range="0 2.0943951" damping="0.005" limited="true"/>
         <geom class="machine" name="coffee_machine_lid_main" type="box"
-              size="0.0295 0.044 0.0095" density="300" material="lid"/>
+              size="0.0295 0.044 0.0095" mass="0.091" material="lid"/>
       </body>
     </body>
     <body name="mug" pos="0.1 0.15 0.8386">
@@ -304,16 +304,16 @@
     <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_13"/>
     <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_14"/>
     <pair geom1="coffee_pod_centre" geom2="coffee_machine_pod_holder_stave_15"/>
-    <pair geom1="coffee_pod_body" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_body" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_0" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_0" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_2" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_2" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_4" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <pair geom1="coffee_pod_body" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_body" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_0" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_0" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_2" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_2" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_4" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_4" geom2="finger2_pad_collision"/>
+    <pair geom1="coffee_pod_rim_6" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_pod_rim_6" geom2="finger2_pad_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger1_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger2_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="finger1_pad_collision"/>
@@ -348,38 +348,38 @@
     <pair geom1="mug_floor" geom2="table_collision"/>
     <pair geom1="mug_floor" geom2="coffee_machine_base_g0"/>
     <pair geom1="mug_floor" geom2="coffee_machine_body"/>
-    <pair geom1="mug_stave_0" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_0" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_0" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_0" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_0" geom2="hand_collision"/>
-    <pair geom1="mug_stave_1" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_1" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_1" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_1" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_1" geom2="hand_collision"/>
-    <pair geom1="mug_stave_2" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_2" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_2" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_2" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_2" geom2="hand_collision"/>
-    <pair geom1="mug_stave_3" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_3" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_3" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_3" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_3" geom2="hand_collision"/>
-    <pair geom1="mug_stave_4" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_4" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_4" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_4" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_4" geom2="hand_collision"/>
-    <pair geom1="mug_stave_5" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_5" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_5" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_5" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_5" geom2="hand_collision"/>
-    <pair geom1="mug_stave_6" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_6" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_6" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_6" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_6" geom2="hand_collision"/>
-    <pair geom1="mug_stave_7" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_stave_7" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_stave_7" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_stave_7" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_7" geom2="hand_collision"/>
-    <pair geom1="mug_handle_top" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_handle_top" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_handle_top" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_handle_top" geom2="finger2_pad_collision"/>
     <pair geom1="mug_handle_top" geom2="hand_collision"/>
-    <pair geom1="mug_handle_bottom" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_handle_bottom" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_handle_bottom" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_handle_bottom" geom2="finger2_pad_collision"/>
     <pair geom1="mug_handle_bottom" geom2="hand_collision"/>
-    <pair geom1="mug_handle_bar" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="mug_handle_bar" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="mug_handle_bar" geom2="finger1_pad_collision"/>
+    <pair geom1="mug_handle_bar" geom2="finger2_pad_collision"/>
     <pair geom1="mug_handle_bar" geom2="hand_collision"/>
     <pair geom1="coffee_pod_body" geom2="drawer_bottom"/>
     <pair geom1="coffee_pod_body" geom2="drawer_tray_1"/>

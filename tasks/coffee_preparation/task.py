@@ -33,6 +33,7 @@ from mujoco import mjx
 
 from rgen_jax.sim import contacts
 from rgen_jax.sim.placement import Placement, sample_placements
+from rgen_jax.sim.scene import ContactDeviation
 from rgen_jax.task import Stage, Task
 from tasks.coffee import task as coffee
 
@@ -73,8 +74,22 @@ RANGES = {
 }
 
 
+# Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py): the
+# pod's as Coffee's, and the mug's pad contacts stiffer still.
+CONTACT_DEVIATIONS = coffee.POD_PAD_CONTACTS + (
+    ContactDeviation(
+        "mug_*", "finger?_pad_collision",
+        reason="held by its handle 6.3 cm from its axis, the 11.6 g mug turns the grip: at the "
+        "mixed stiffness it crept round in the pads by up to 80 degrees while carried; at these "
+        "by at most 12 degrees before it is set down",
+        solref=(0.004, 1.0), solimp=(0.99, 0.999, 0.001),
+    ),
+)
+
+
 class CoffeePreparation(Task):
     name = "coffee_preparation"
+    contact_deviations = CONTACT_DEVIATIONS
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = (
         "mug",

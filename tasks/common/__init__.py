@@ -1,22 +1,22 @@
 """Shared scene parts: the table arena, the Panda, and a one-box test scene."""
 
 import pathlib
+from collections.abc import Sequence
 
 import mujoco
+
+from rgen_jax.sim.scene import ContactDeviation, load_scene
 
 ASSETS = pathlib.Path(__file__).parent
 BOX_SCENE = ASSETS / "box_scene.xml"
 
 
-def load_model(path: str | pathlib.Path) -> mujoco.MjModel:
-    """Compile an MJCF scene file, with a clear error for a missing or malformed file."""
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no scene file at {path}")
-    try:
-        return mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as err:
-        raise ValueError(f"could not compile scene {path}: {err}") from err
+def load_model(
+    path: str | pathlib.Path, deviations: Sequence[ContactDeviation] = ()
+) -> mujoco.MjModel:
+    """Compile an MJCF scene file, its contact pairs mixed from their geoms
+    (`rgen_jax.sim.scene.load_scene`), with a clear error for a missing or malformed file."""
+    return load_scene(path, deviations)
 
 
 def box_scene() -> mujoco.MjModel:

@@ -1,16 +1,16 @@
 <!--
   robosuite TableArena for MJX: 0.8 x 0.8 x 0.05 table with its top at z = 0.8, a floor, lights and
-  the fixed cameras (reference/tasks.md 1.2, 1.7). Physics options: 2 ms timestep; implicitfast
-  (MJX has no eulerdamp-safe Euler for damped joints); robosuite's elliptic cone and impratio 20.
-  Fluid forces (density 1.2, viscosity 2e-5 in robosuite) are left out: MJX does not support them
-  with implicitfast and they are negligible at these speeds.
+  the fixed cameras (reference/tasks.md 1.2, 1.7). Physics options are robosuite's (base.xml): 2 ms
+  timestep, Euler with implicit joint damping (eulerdamp, as MuJoCo's default), the elliptic cone,
+  impratio 20 and its air (density 1.2, viscosity 2e-5). The air matters: robosuite's Panda links
+  carry inflated inertias (0.05-0.4 kg m^2), and MuJoCo's inertia-box drag of those boxes resists
+  a wrist turn with torques of several Nm (rgen_jax/sim/reference.py checks the paths). MJX has
+  the inertia-box fluid model for Euler only, not for implicitfast.
 -->
 <mujoco model="table_arena">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="20"
-          iterations="4" ls_iterations="8">
-    <flag eulerdamp="disable"/>
-  </option>
+  <option timestep="0.002" integrator="Euler" cone="elliptic" impratio="20"
+          density="1.2" viscosity="0.00002" iterations="10" ls_iterations="8"/>
   <visual>
     <headlight ambient="0.3 0.3 0.3" diffuse="0.5 0.5 0.5"/>
     <global offwidth="640" offheight="480"/>

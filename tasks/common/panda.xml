@@ -18,7 +18,7 @@
       </default>
       <default class="finger">
         <joint type="slide" axis="0 1 0" damping="100" armature="1.0" frictionloss="1.0"/>
-        <geom material="panda_dark" friction="1 0.005 0.0001"/>
+        <geom material="panda_dark" friction="1 0.005 0.0001" condim="4"/>
       </default>
       <default class="pad">
         <geom type="box" size="0.008 0.004 0.008" friction="2 0.05 0.0001" solref="0.01 0.5"

@@ -7,7 +7,8 @@
     - the table top is at z = 0.8 (this arena's), not 0.82, so the pegs sit 0.02 lower than
       robosuite's (centre at table + 0.03) and stand the same 0.13 m above the table.
   Nuts: density 100, condim 4, solref (0.02, 1), solimp (0.998, 0.998, 0.001), friction
-  (0.95, 0.3, 0.1), free-joint damping 0.0005; the first wall has torsional friction 0.2.
+  (0.95, 0.3, 0.1), free-joint damping 0.0005; the first wall (-x, robosuite square-nut.xml) has
+  rolling friction 0.2.
 -->
 <mujoco model="nut_assembly">
   <include file="../common/arena.xml"/>
@@ -39,8 +40,8 @@
     </body>
     <body name="square_nut" pos="-0.11 0.15 0.81">
       <joint name="square_nut_joint" type="free" damping="0.0005"/>
-      <geom class="nut" name="square_nut_wall_px" size="0.0105 0.04375 0.01" pos="0.03325 0 0" material="square_nut" friction="0.95 0.2 0.1"/>
-      <geom class="nut" name="square_nut_wall_nx" size="0.0105 0.04375 0.01" pos="-0.03325 0 0" material="square_nut"/>
+      <geom class="nut" name="square_nut_wall_px" size="0.0105 0.04375 0.01" pos="0.03325 0 0" material="square_nut"/>
+      <geom class="nut" name="square_nut_wall_nx" size="0.0105 0.04375 0.01" pos="-0.03325 0 0" material="square_nut" friction="0.95 0.3 0.2"/>
       <geom class="nut" name="square_nut_wall_py" size="0.03125 0.0105 0.01" pos="0 0.03325 0" material="square_nut"/>
       <geom class="nut" name="square_nut_wall_ny" size="0.03125 0.0105 0.01" pos="0 -0.03325 0" material="square_nut"/>
       <geom class="nut" name="square_nut_handle" size="0.02525 0.015875 0.01" pos="0.054 0 0" material="square_nut"/>
@@ -109,13 +110,13 @@
          MuJoCo's default solref/solimp the nut, held by its handle 5-6 cm off its centre, crept
          round in the pads by 35-88 degrees in scripted D2 episodes (2/4 succeeded), with these by
          8-30 degrees (4/4; CPU, 2026-12-14). -->
-    <pair geom1="square_nut_handle" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="square_nut_handle" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="square_nut_handle" geom2="finger1_pad_collision"/>
+    <pair geom1="square_nut_handle" geom2="finger2_pad_collision"/>
     <pair geom1="square_nut_handle" geom2="finger1_collision"/>
     <pair geom1="square_nut_handle" geom2="finger2_collision"/>
     <pair geom1="square_nut_handle" geom2="hand_collision"/>
-    <pair geom1="round_nut_handle" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
-    <pair geom1="round_nut_handle" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <pair geom1="round_nut_handle" geom2="finger1_pad_collision"/>
+    <pair geom1="round_nut_handle" geom2="finger2_pad_collision"/>
     <pair geom1="round_nut_handle" geom2="finger1_collision"/>
     <pair geom1="round_nut_handle" geom2="finger2_collision"/>
     <pair geom1="round_nut_handle" geom2="hand_collision"/>

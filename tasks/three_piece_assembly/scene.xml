@@ -93,15 +93,15 @@
          pairs have torsional friction (condim 4, as Coffee's pod): with condim 3 piece_1 swung
          about the pads' axis while carried and reached the hole tilted by 7-25 degrees, which
          jammed it between the bars in 3 of 16 D2 demos. -->
-    <pair geom1="piece_1_ridge" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="piece_1_ridge" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="piece_1_ridge" geom2="finger1_pad_collision"/>
+    <pair geom1="piece_1_ridge" geom2="finger2_pad_collision"/>
     <pair geom1="piece_1_ridge" geom2="finger1_collision"/>
     <pair geom1="piece_1_ridge" geom2="finger2_collision"/>
     <pair geom1="piece_1_ridge" geom2="hand_collision"/>
     <pair geom1="piece_1_plate" geom2="finger1_pad_collision"/>
     <pair geom1="piece_1_plate" geom2="finger2_pad_collision"/>
-    <pair geom1="piece_2_knob" geom2="finger1_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
-    <pair geom1="piece_2_knob" geom2="finger2_pad_collision" condim="4" friction="2 2 0.01 0.0001 0.0001"/>
+    <pair geom1="piece_2_knob" geom2="finger1_pad_collision"/>
+    <pair geom1="piece_2_knob" geom2="finger2_pad_collision"/>
     <pair geom1="piece_2_knob" geom2="finger1_collision"/>
     <pair geom1="piece_2_knob" geom2="finger2_collision"/>
     <pair geom1="piece_2_knob" geom2="hand_collision"/>

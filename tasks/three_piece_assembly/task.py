@@ -15,6 +15,7 @@ from mujoco import mjx
 
 from rgen_jax.sim import contacts
 from rgen_jax.sim.placement import Placement
+from rgen_jax.sim.scene import ContactDeviation
 from rgen_jax.task import Stage, Task
 
 _PI = math.pi
@@ -39,8 +40,26 @@ PIECE_2_HEIGHT = 4 * 0.02  # target height of piece_2 above the base's centre (m
 Z_TOLERANCE = 0.02
 
 
+# Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py).
+CONTACT_DEVIATIONS = (
+    ContactDeviation(
+        "piece_1_ridge", "finger?_pad_collision",
+        reason="torsional friction (condim 4; robosuite's pieces and pads mix to condim 3): with "
+        "condim 3 piece_1 swung about the pads' axis while carried and reached the hole tilted "
+        "7-25 degrees, jamming between the bars in 3 of 16 D2 demos",
+        condim=4,
+    ),
+    ContactDeviation(
+        "piece_2_knob", "finger?_pad_collision",
+        reason="as piece_1's ridge: piece_2 held by its knob swings about the pads' axis",
+        condim=4,
+    ),
+)
+
+
 class ThreePieceAssembly(Task):
     name = "three_piece_assembly"
+    contact_deviations = CONTACT_DEVIATIONS
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = ("base", "piece_1", "piece_2")
     horizon = 500
