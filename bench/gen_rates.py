@@ -41,7 +41,7 @@ def main(argv=None):
     p.add_argument("--mode", choices=["skill", "mimicgen"], required=True)
     p.add_argument("--source", required=True)
     p.add_argument("--variant", default="D2")
-    p.add_argument("--selection", choices=["random", "nearest"], default="random")
+    p.add_argument("--selection", choices=["random", "nearest"], help="default: the task's")
     p.add_argument("--batch", type=int, default=512)
     p.add_argument("--batches", type=int, default=1, help="at most this many batches")
     p.add_argument("--num", type=int, help="stop at this many kept demos (default: run all)")
@@ -79,7 +79,8 @@ def main(argv=None):
             "task": args.task,
             "mode": args.mode,
             "variant": args.variant,
-            "selection": args.selection,
+            "selection": config.selection,
+            "per_stage_selection": config.per_stage_selection,
             "source_demos": len(demos),
             "batch": args.batch,
             "batches": len(walls),

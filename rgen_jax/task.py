@@ -23,6 +23,7 @@ from rgen_jax.sim import scene as scene_lib
 from rgen_jax.sim.env import Env, EnvConfig
 
 PAD_GEOMS = ("finger1_pad_collision", "finger2_pad_collision")
+FINGER_GEOMS = ("finger1_collision", "finger2_collision")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +75,13 @@ class Task(abc.ABC):
     # Contact pairs whose parameters deliberately differ from the geoms' mixing rule, each with
     # its reason (`rgen_jax.sim.scene`); every other pair gets what MuJoCo would mix.
     contact_deviations: tuple[scene_lib.ContactDeviation, ...] = ()
+    # MimicGen's Three Piece Assembly and Coffee Preparation swap `agentview` and
+    # `agentview_full`, so their agentview sees the whole table.
+    full_table_agentview: bool = False
+    # MimicGen's source selection for generation: "random", or "nearest" (uniform among the
+    # `nearest_k` source demos whose reference object pose is nearest).
+    source_selection: str = "random"
+    nearest_k: int = 3
 
     def __init__(
         self,
@@ -89,8 +97,11 @@ class Task(abc.ABC):
         if scene is not None:
             self.scene = pathlib.Path(scene)
         self.model = scene_lib.load_scene(self.scene, self.contact_deviations)
+        if self.full_table_agentview:
+            scene_lib.swap_camera_poses(self.model, "agentview", "agentview_full")
         self.env_config = env_config or EnvConfig(horizon=self.horizon, cameras=self.cameras)
         self._pads = [contacts.geom_ids(self.model, (g,)) for g in PAD_GEOMS]
+        self._fingers = [contacts.geom_ids(self.model, (g,)) for g in FINGER_GEOMS]
         self.resolve(self.model)
         # Each stage's reference body's own geoms, padded with -1 (`references_in_hand`).
         per = [contacts.body_geom_ids(self.model, s.reference_object) for s in self.stages()]
@@ -167,6 +178,13 @@ class Task(abc.ABC):
     def grasped(self, d: mjx.Data, obj_geoms) -> jax.Array:
         """robosuite `_check_grasp` of the Panda's two pads on `obj_geoms`."""
         return contacts.grasped(d, self._pads[0], self._pads[1], jnp.asarray(obj_geoms))
+
+    def grasped_tolerant(self, d: mjx.Data, obj_geoms) -> jax.Array:
+        """MimicGen `_check_grasp_tolerant`: `grasped`, or one pad and the other finger."""
+        return contacts.grasped_tolerant(
+            d, self._pads[0], self._pads[1], self._fingers[0], self._fingers[1],
+            jnp.asarray(obj_geoms),
+        )  # fmt: skip
 
     def references_in_hand(self, d: mjx.Data) -> jax.Array:
         """(K,) bool per stage: both pads touch a geom of the stage's reference body (its own

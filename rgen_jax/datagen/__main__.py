@@ -202,7 +202,7 @@ def generate(task, sources, config, args, parts: pathlib.Path, log=print, mesh=N
     return stats
 
 
-def prepare(task_name: str, variant: str, source: str, mode: str, selection: str, seed: int):
+def prepare(task_name: str, variant: str, source: str, mode: str, selection: str | None, seed: int):
     """(task, source demos, per-stage sources, generation config) for one generation run;
     ValueError / hdf5.DatasetError when the source file does not fit the task."""
     import tasks  # noqa: PLC0415 (the CLI is the composition root)
@@ -218,10 +218,12 @@ def prepare(task_name: str, variant: str, source: str, mode: str, selection: str
             raise ValueError(f"{source}: demo {i} lacks subtask signals {sorted(missing)}")
     task.env_config = dataclasses.replace(task.env_config, cameras=(), terminate_on_success=False)
     sources = src_lib.task_sources(task, demos, seed, skill_only=mode == "skill")
+    # Unset: the task's MimicGen configuration (Nut Assembly: nearest, k 3; the others random).
+    selection = selection or task.source_selection
     if mode == "mimicgen":
-        config = mimicgen.MimicGenConfig(selection=selection)
+        config = mimicgen.MimicGenConfig(selection=selection, nearest_k=task.nearest_k)
     else:
-        config = skill.SkillGenConfig(selection=selection)
+        config = skill.SkillGenConfig(selection=selection, nearest_k=task.nearest_k)
     return task, demos, sources, config
 
 
@@ -232,7 +234,11 @@ def main(argv=None) -> int:
     p.add_argument("--num", type=int, default=1000, help="successful demos to generate")
     p.add_argument("--variant", default="D2", help="reset range of the generated scenes")
     p.add_argument("--mode", choices=["skill", "mimicgen"], default="skill")
-    p.add_argument("--selection", choices=["random", "nearest"], default="random")
+    p.add_argument(
+        "--selection",
+        choices=["random", "nearest"],
+        help="source selection (default: the task's MimicGen setting)",
+    )
     p.add_argument("--batch", type=int, default=256, help="attempts per jitted batch")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-attempts", type=int, default=100_000)

@@ -29,12 +29,16 @@ class MimicGenConfig:
       action_noise: std of the Gaussian noise on the normalised arm actions.
       selection: source selection, "random" or "nearest".
       nearest_k: the k of "nearest".
+      per_stage_selection: select a source at every stage (MimicGen's
+        `select_src_per_subtask: true`); False, as all five MimicGen task configs, selects one
+        at the first stage and replays that demo's segments throughout the episode.
     """
 
     n_interp: int = 5
     action_noise: float = 0.05
     selection: str = "random"
     nearest_k: int = 3
+    per_stage_selection: bool = False
 
 
 @struct.dataclass
@@ -108,6 +112,8 @@ class MimicGenReplay:
         source = src_lib.select_source(
             rng_sel, self.sources.T_world_obj[:, stage], T_obj, cfg.selection, cfg.nearest_k
         )
+        if not cfg.per_stage_selection:
+            source = jnp.where(stage > 0, rs.source, source)
         return rs.replace(
             stage=stage,
             t=jnp.zeros((), jnp.int32),

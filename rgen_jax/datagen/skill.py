@@ -39,6 +39,8 @@ class SkillGenConfig:
     action_noise: std of the noise on the normalised arm actions of the skill replay.
     selection: source selection, "random" or "nearest".
     nearest_k: the k of "nearest".
+    per_stage_selection: a new source per stage; False (MimicGen's configs) keeps the first
+      stage's source for the whole episode.
     connect_steps: most control steps of a connect segment.
     settle_steps: control steps the connect waits after its last joint target before the skill
       starts. Waiting longer is harmful: a held needle slips out of a stationary grasp within
@@ -52,6 +54,7 @@ class SkillGenConfig:
     action_noise: float = 0.05
     selection: str = "random"
     nearest_k: int = 3
+    per_stage_selection: bool = False
     connect_steps: int = 60
     settle_steps: int = 5
     joint_step: float = 0.08
@@ -92,8 +95,9 @@ class SkillGen:
         self.skill_steps = int(sources.length.max())  # every stage's skill scan is this long
         self.n_steps = len(self.stages) * (config.connect_steps + self.skill_steps)
 
-    def plan_stage(self, rng: jax.Array, state, k: jax.Array, grip: jax.Array):
-        """Source selection, IK and RRT-connect for stage `k` from `state` (one env).
+    def plan_stage(self, rng: jax.Array, state, k: jax.Array, grip: jax.Array, keep=None):
+        """Source selection, IK and RRT-connect for stage `k` from `state` (one env); `keep`
+        (() int32, >= 0) is a source to use instead of selecting one.
 
         Returns the transformed skill segment (L, 4, 4), the source index, the initiation pose
         (4, 4), per-control-step joint targets (connect_steps, 7), plan_ok (IK, RRT and time
@@ -107,7 +111,7 @@ class SkillGen:
         T_obj = geometry.pose_matrix(d.xpos[ref[k]], d.xmat[ref[k]].reshape(3, 3))
         held = src_lib.held_in_hand(self.sources, d, self.env.robot.eef_site, ref, k)
         s, seg = src_lib.transformed_segment(
-            rng_sel, self.sources, k, T_obj, cfg.selection, cfg.nearest_k, held
+            rng_sel, self.sources, k, T_obj, cfg.selection, cfg.nearest_k, held, keep
         )
         T_init = seg[0]
         attached = planner_lib.held_object(ref, k, grip, self.task.references_in_hand(d))
@@ -144,9 +148,11 @@ class SkillGen:
             )
 
         def stage_body(carry, k):
-            state, grip, rng = carry
+            state, grip, rng, kept = carry
             rng, rng_plan, rng_noise = jax.random.split(rng, 3)
-            seg, s, T_init, targets, plan_ok, diag = self.plan_stage(rng_plan, state, k, grip)
+            seg, s, T_init, targets, plan_ok, diag = self.plan_stage(
+                rng_plan, state, k, grip, None if cfg.per_stage_selection else kept
+            )
 
             length = src.length[s, k]
             n_connect = cfg.connect_steps
@@ -181,11 +187,11 @@ class SkillGen:
             n = n_connect + self.skill_steps
             xs = (jnp.arange(n), jax.random.split(rng_noise, n))
             (state, grip), out = jax.lax.scan(body, (state, grip), xs)
-            return (state, grip, rng), (out, T_init, plan_ok, diag)
+            return (state, grip, rng, s), (out, T_init, plan_ok, diag)
 
         k_all = jnp.arange(len(self.stages))
         _, (out, init_pose, plan_ok, diag) = jax.lax.scan(
-            stage_body, (state, jnp.asarray(-1.0), rng), k_all
+            stage_body, (state, jnp.asarray(-1.0), rng, jnp.asarray(-1, jnp.int32)), k_all
         )
         records, success, unstable, phase = jax.tree.map(
             lambda x: x.reshape((-1,) + x.shape[2:]), out

@@ -243,8 +243,12 @@ def transformed_segment(
     selection: str = "random",
     nearest_k: int = 3,
     T_eef_held: jax.Array | None = None,
+    keep: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Pick a source for stage `k` and carry its segment to the reference object's pose.
+
+    `keep`: () int32, a source index to use instead of selecting one when >= 0 (MimicGen's
+    per-episode selection, `select_src_per_subtask: false`: the first stage's choice is kept).
 
     Returns the source index and its (L, 4, 4) eef targets in the new scene; the first is the
     stage's initiation pose (the privileged teacher I^Priv of the paper, HSP-Class of
@@ -253,6 +257,8 @@ def transformed_segment(
     the module docstring); other stages ignore it.
     """
     s = select_source(rng, sources.T_world_obj[:, k], T_world_obj, selection, nearest_k)
+    if keep is not None:
+        s = jnp.where(keep >= 0, keep, s)
     seg = transform_to_object(sources.T_world_eef[s, k], sources.T_world_obj[s, k], T_world_obj)
     if T_eef_held is not None and sources.carried is not None:
         regrip = sources.T_eef_held[s, k] @ pose_inv(T_eef_held)

@@ -47,3 +47,18 @@ def in_contact(d: mjx.Data, geoms_a: np.ndarray, geoms_b: np.ndarray) -> jax.Arr
 def grasped(d: mjx.Data, pad1: np.ndarray, pad2: np.ndarray, obj: np.ndarray) -> jax.Array:
     """robosuite `_check_grasp`: both finger pads touch the object."""
     return in_contact(d, pad1, obj) & in_contact(d, pad2, obj)
+
+
+def grasped_tolerant(
+    d: mjx.Data,
+    pad1: np.ndarray,
+    pad2: np.ndarray,
+    finger1: np.ndarray,
+    finger2: np.ndarray,
+    obj: np.ndarray,
+) -> jax.Array:
+    """MimicGen `_check_grasp_tolerant`: both pads touch the object, or one pad and the other
+    finger's body do (a handle pinched between a pad and the opposite finger)."""
+    p1, p2 = in_contact(d, pad1, obj), in_contact(d, pad2, obj)
+    f1, f2 = in_contact(d, finger1, obj), in_contact(d, finger2, obj)
+    return (p1 & p2) | (f1 & p2) | (f2 & p1)

@@ -31,6 +31,12 @@ class PairParams:
     gap: float
 
 
+# What MuJoCo compiles a `<pair>` without attributes to.
+PAIR_DEFAULTS = PairParams(
+    3, (1.0, 1.0, 0.005, 0.0001, 0.0001), (0.02, 1.0), (0.9, 0.95, 0.001, 0.5, 2.0), 0.0, 0.0
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class ContactDeviation:
     """Parameters a task sets on purpose for the pairs whose geoms match `geom1` and `geom2`
@@ -165,6 +171,16 @@ def mix_pairs(m: mujoco.MjModel, deviations: Sequence[ContactDeviation] = ()) ->
             "contact deviations match no pair: "
             + ", ".join(f"({d.geom1}, {d.geom2})" for d in unused)
         )
+
+
+def swap_camera_poses(m: mujoco.MjModel, cam1: str, cam2: str) -> None:
+    """Exchange the poses (and fields of view) of two cameras of the same body, in place."""
+    a, b = m.camera(cam1).id, m.camera(cam2).id
+    if m.cam_bodyid[a] != m.cam_bodyid[b]:
+        raise ValueError(f"cameras {cam1} and {cam2} hang on different bodies")
+    for field in ("cam_pos", "cam_quat", "cam_pos0", "cam_mat0", "cam_fovy"):
+        arr = getattr(m, field)
+        arr[a], arr[b] = arr[b].copy(), arr[a].copy()
 
 
 def load_scene(

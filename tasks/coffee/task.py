@@ -43,10 +43,12 @@ def pod_in_holder(pod: jax.Array, holder: jax.Array, lid: jax.Array) -> jax.Arra
 # Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py).
 POD_PAD_CONTACTS = (
     ContactDeviation(
-        "coffee_pod_*", "finger?_pad_collision",
+        "coffee_pod_*",
+        "finger?_pad_collision",
         reason="stiffer than the mix (solref 0.0055, 0.75): the 6.7 g pod squeezed at the mixed "
         "stiffness sinks about 6 mm into the pads and squirts out of the pinch; at 0.004 it holds",
-        solref=(0.004, 1.0), solimp=(0.95, 0.99, 0.001),
+        solref=(0.004, 1.0),
+        solimp=(0.95, 0.99, 0.001),
     ),
 )
 

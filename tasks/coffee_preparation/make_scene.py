@@ -18,6 +18,7 @@ MUG_Z = (-0.0386, 0.0418)  # bottom and top of the mug (mug frame)
 MUG_FLOOR_TOP = -0.031
 PADS = ("finger1_pad_collision", "finger2_pad_collision")
 
+
 def _block(text: str, name: str) -> str:
     """The lines between `<!-- name -->` and `<!-- /name -->` of the Coffee template."""
     m = re.search(rf"^[ \t]*<!-- {name} -->\n(.*?)^[ \t]*<!-- /{name} -->\n", text, re.M | re.S)
@@ -69,6 +70,9 @@ def mug_pairs(body: list[str]) -> list[str]:
     for g in body[:-1] + handle:  # the gripper (the floor is out of its reach)
         pairs += [f'    <pair geom1="{g}" geom2="{p}"/>' for p in PADS]
         pairs.append(f'    <pair geom1="{g}" geom2="hand_collision"/>')
+    for g in handle:  # MimicGen's tolerant grasp: a pad and the other finger on the handle
+        for f in ("finger1_collision", "finger2_collision"):
+            pairs.append(f'    <pair geom1="{g}" geom2="{f}"/>')
     return pairs
 
 

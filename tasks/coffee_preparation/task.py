@@ -78,11 +78,13 @@ RANGES = {
 # pod's as Coffee's, and the mug's pad contacts stiffer still.
 CONTACT_DEVIATIONS = coffee.POD_PAD_CONTACTS + (
     ContactDeviation(
-        "mug_*", "finger?_pad_collision",
+        "mug_*",
+        "finger?_pad_collision",
         reason="held by its handle 6.3 cm from its axis, the 11.6 g mug turns the grip: at the "
         "mixed stiffness it crept round in the pads by up to 80 degrees while carried; at these "
         "by at most 12 degrees before it is set down",
-        solref=(0.004, 1.0), solimp=(0.99, 0.999, 0.001),
+        solref=(0.004, 1.0),
+        solimp=(0.99, 0.999, 0.001),
     ),
 )
 
@@ -90,6 +92,7 @@ CONTACT_DEVIATIONS = coffee.POD_PAD_CONTACTS + (
 class CoffeePreparation(Task):
     name = "coffee_preparation"
     contact_deviations = CONTACT_DEVIATIONS
+    full_table_agentview = True
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = (
         "mug",
@@ -125,7 +128,7 @@ class CoffeePreparation(Task):
                       horizontal_radius=DRAWER_RADIUS, reference=ref),
             Placement(mx, my, myaw, z_offset=0.0, bottom_offset=coffee.MACHINE_BOTTOM,
                       horizontal_radius=MACHINE_RADIUS, reference=ref),
-            Placement(ux, uy, uyaw, z_offset=0.0, bottom_offset=MUG_BOTTOM,
+            Placement(ux, uy, uyaw, z_offset=0.02, bottom_offset=MUG_BOTTOM,  # MimicGen's
                       horizontal_radius=MUG_RADIUS, reference=ref),
         )  # fmt: skip
 
@@ -171,7 +174,8 @@ class CoffeePreparation(Task):
         return upright & contacts.in_contact(d, self._plate, self._mug_geoms)
 
     def mug_grasped(self, d: mjx.Data) -> jax.Array:
-        return self.grasped(d, self._mug_geoms)
+        """MimicGen's mug-grasp signal: the tolerant check (a pad and the other finger count)."""
+        return self.grasped_tolerant(d, self._mug_geoms)
 
     def pod_grasped(self, d: mjx.Data) -> jax.Array:
         return self.grasped(d, self._pod_geoms)

@@ -127,5 +127,36 @@
     <pair geom1="finger2_pad_collision" geom2="table_collision"/>
     <pair geom1="finger2_pad_collision" geom2="peg1"/>
     <pair geom1="finger2_pad_collision" geom2="peg2"/>
+    <!-- The hand and fingers meet the pegs and the nuts' walls instead of passing through. -->
+    <pair geom1="peg1" geom2="hand_collision"/>
+    <pair geom1="peg1" geom2="finger1_collision"/>
+    <pair geom1="peg1" geom2="finger2_collision"/>
+    <pair geom1="peg2" geom2="hand_collision"/>
+    <pair geom1="peg2" geom2="finger1_collision"/>
+    <pair geom1="peg2" geom2="finger2_collision"/>
+    <pair geom1="square_nut_wall_px" geom2="finger1_collision"/>
+    <pair geom1="square_nut_wall_px" geom2="finger2_collision"/>
+    <pair geom1="square_nut_wall_nx" geom2="finger1_collision"/>
+    <pair geom1="square_nut_wall_nx" geom2="finger2_collision"/>
+    <pair geom1="square_nut_wall_py" geom2="finger1_collision"/>
+    <pair geom1="square_nut_wall_py" geom2="finger2_collision"/>
+    <pair geom1="square_nut_wall_ny" geom2="finger1_collision"/>
+    <pair geom1="square_nut_wall_ny" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_0" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_0" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_1" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_1" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_2" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_2" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_3" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_3" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_4" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_4" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_5" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_5" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_6" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_6" geom2="finger2_collision"/>
+    <pair geom1="round_nut_side_7" geom2="finger1_collision"/>
+    <pair geom1="round_nut_side_7" geom2="finger2_collision"/>
   </contact>
 </mujoco>

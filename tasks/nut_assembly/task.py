@@ -50,11 +50,13 @@ REACH_CLEAR = math.atanh(0.4) / 10  # 1 - tanh(10 d) < 0.6  <=>  d > 0.0424 m (h
 # Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py).
 CONTACT_DEVIATIONS = (
     ContactDeviation(
-        "*_nut_handle", "finger?_pad_collision",
+        "*_nut_handle",
+        "finger?_pad_collision",
         reason="held by its handle 5-6 cm off its centre, the nut crept round in the pads by "
         "35-88 degrees at MuJoCo's default stiffness (2 of 4 D2 demos succeeded), by 8-30 at "
         "these (4 of 4)",
-        solref=(0.004, 1.0), solimp=(0.99, 0.999, 0.001),
+        solref=(0.004, 1.0),
+        solimp=(0.99, 0.999, 0.001),
     ),
 )
 
@@ -62,6 +64,7 @@ CONTACT_DEVIATIONS = (
 class NutAssembly(Task):
     name = "nut_assembly"
     contact_deviations = CONTACT_DEVIATIONS
+    source_selection = "nearest"  # MimicGen's nut_assembly config: nearest, k 3
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = ("square_nut", "round_nut")
     placed = (None, None, "square_nut", "round_nut")

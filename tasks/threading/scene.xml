@@ -96,6 +96,20 @@
     <pair geom1="tripod_obj_post_1" geom2="finger1_collision"/>
     <pair geom1="tripod_obj_post_1" geom2="finger2_collision"/>
     <pair geom1="tripod_obj_ring_top" geom2="hand_collision"/>
+    <!-- The hand and fingers meet the tripod's ring and post instead of passing through. -->
+    <pair geom1="tripod_obj_ring_top" geom2="finger1_collision"/>
+    <pair geom1="tripod_obj_ring_top" geom2="finger2_collision"/>
+    <pair geom1="tripod_obj_ring_left" geom2="hand_collision"/>
+    <pair geom1="tripod_obj_ring_left" geom2="finger1_collision"/>
+    <pair geom1="tripod_obj_ring_left" geom2="finger2_collision"/>
+    <pair geom1="tripod_obj_ring_right" geom2="hand_collision"/>
+    <pair geom1="tripod_obj_ring_right" geom2="finger1_collision"/>
+    <pair geom1="tripod_obj_ring_right" geom2="finger2_collision"/>
+    <pair geom1="tripod_obj_ring_bottom" geom2="hand_collision"/>
+    <pair geom1="tripod_obj_ring_bottom" geom2="finger1_collision"/>
+    <pair geom1="tripod_obj_ring_bottom" geom2="finger2_collision"/>
+    <pair geom1="tripod_obj_post_1" geom2="hand_collision"/>
+    <pair geom1="tripod_obj_post_1" geom2="link7_collision"/>
     <!-- Fingers on the table. -->
     <pair geom1="finger1_pad_collision" geom2="table_collision"/>
     <pair geom1="finger2_pad_collision" geom2="table_collision"/>

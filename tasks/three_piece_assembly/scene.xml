@@ -107,6 +107,19 @@
     <pair geom1="piece_2_knob" geom2="hand_collision"/>
     <pair geom1="piece_2_plate" geom2="finger1_pad_collision"/>
     <pair geom1="piece_2_plate" geom2="finger2_pad_collision"/>
+    <!-- The fingers meet the base's bars and piece_2's legs instead of passing through. -->
+    <pair geom1="base_bar_py" geom2="finger1_collision"/>
+    <pair geom1="base_bar_py" geom2="finger2_collision"/>
+    <pair geom1="base_bar_ny" geom2="finger1_collision"/>
+    <pair geom1="base_bar_ny" geom2="finger2_collision"/>
+    <pair geom1="base_bar_px" geom2="finger1_collision"/>
+    <pair geom1="base_bar_px" geom2="finger2_collision"/>
+    <pair geom1="base_bar_nx" geom2="finger1_collision"/>
+    <pair geom1="base_bar_nx" geom2="finger2_collision"/>
+    <pair geom1="piece_2_leg_px" geom2="finger1_collision"/>
+    <pair geom1="piece_2_leg_px" geom2="finger2_collision"/>
+    <pair geom1="piece_2_leg_nx" geom2="finger1_collision"/>
+    <pair geom1="piece_2_leg_nx" geom2="finger2_collision"/>
     <!-- Fingers on the table and the base's rim. -->
     <pair geom1="finger1_pad_collision" geom2="table_collision"/>
     <pair geom1="finger2_pad_collision" geom2="table_collision"/>

@@ -43,14 +43,16 @@ Z_TOLERANCE = 0.02
 # Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py).
 CONTACT_DEVIATIONS = (
     ContactDeviation(
-        "piece_1_ridge", "finger?_pad_collision",
+        "piece_1_ridge",
+        "finger?_pad_collision",
         reason="torsional friction (condim 4; robosuite's pieces and pads mix to condim 3): with "
         "condim 3 piece_1 swung about the pads' axis while carried and reached the hole tilted "
         "7-25 degrees, jamming between the bars in 3 of 16 D2 demos",
         condim=4,
     ),
     ContactDeviation(
-        "piece_2_knob", "finger?_pad_collision",
+        "piece_2_knob",
+        "finger?_pad_collision",
         reason="as piece_1's ridge: piece_2 held by its knob swings about the pads' axis",
         condim=4,
     ),
@@ -60,10 +62,11 @@ CONTACT_DEVIATIONS = (
 class ThreePieceAssembly(Task):
     name = "three_piece_assembly"
     contact_deviations = CONTACT_DEVIATIONS
+    full_table_agentview = True
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = ("base", "piece_1", "piece_2")
     horizon = 500
-    cameras = ("agentview", "robot0_eye_in_hand", "sideview")
+    cameras = ("agentview", "robot0_eye_in_hand")
 
     def resolve(self, model: mujoco.MjModel) -> None:
         self.base_body = model.body("base").id
