@@ -73,10 +73,12 @@ def mix_pair(m: mujoco.MjModel, g1: int, g2: int) -> PairParams:
     """The contact parameters MuJoCo gives geoms `g1` and `g2` when they collide by
     contype/conaffinity (engine_collision_driver.c, `mj_contactParam`): the higher-priority
     geom's values; at equal priority the larger condim, the larger friction per component,
-    solref and solimp averaged with solmix weights (direct solrefs: the smaller), the larger
-    margin and gap."""
-    margin = float(max(m.geom_margin[g1], m.geom_margin[g2]))
-    gap = float(max(m.geom_gap[g1], m.geom_gap[g2]))
+    solref and solimp averaged with solmix weights (direct solrefs: the smaller), the margins
+    and gaps added."""
+    # MuJoCo 3.17 adds the two geoms' margins (checked against mj_forward's contacts), and the
+    # gaps likewise.
+    margin = float(m.geom_margin[g1] + m.geom_margin[g2])
+    gap = float(m.geom_gap[g1] + m.geom_gap[g2])
     p1, p2 = int(m.geom_priority[g1]), int(m.geom_priority[g2])
     if p1 != p2:
         g = g1 if p1 > p2 else g2

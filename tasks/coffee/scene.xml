@@ -285,23 +285,9 @@
     <pair geom1="coffee_machine_lid_main" geom2="hand_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_4"/>
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_12"/>
-    <!-- The hand, fingers and wrist meet the machine instead of passing through it. -->
-    <pair geom1="coffee_machine_body" geom2="hand_collision"/>
-    <pair geom1="coffee_machine_body" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_body" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_body" geom2="link7_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="hand_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="link7_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="hand_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="link7_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger2_pad_collision"/>
+    <!-- The arm does not collide with the tower, ridge, bracket or drip plate: the scripted
+         carry to the holder sweeps the hand through the tower in some D2 resets, and the pod
+         squeezed between them blows up (README, deviations from robosuite). -->
     <!-- /machine pairs -->
     <pair geom1="finger1_pad_collision" geom2="table_collision"/>
     <pair geom1="finger2_pad_collision" geom2="table_collision"/>

@@ -41,7 +41,7 @@ def pod_in_holder(pod: jax.Array, holder: jax.Array, lid: jax.Array) -> jax.Arra
 
 
 # Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py).
-POD_PAD_CONTACTS = (
+CONTACT_DEVIATIONS = (
     ContactDeviation(
         "coffee_pod_*",
         "finger?_pad_collision",
@@ -50,12 +50,20 @@ POD_PAD_CONTACTS = (
         solref=(0.004, 1.0),
         solimp=(0.95, 0.99, 0.001),
     ),
-)
+    ContactDeviation(
+        "coffee_machine_*", "coffee_pod_*",
+        reason="MuJoCo's default stiffness (solref 0.02, solimp 0.9 0.95) instead of the mix of "
+        "robosuite's machine and pod (solref 0.001 clamped to 2 dt, solimp 0.998): at that "
+        "stiffness MJX at 10 iterations blows up the pod pressed under the lid (D2 CPU sample "
+        "of 8: 3 succeeded, 6 unstable; at these 8 succeeded)",
+        solref=(0.02, 1.0), solimp=(0.9, 0.95, 0.001),
+    ),
+)  # fmt: skip
 
 
 class Coffee(Task):
     name = "coffee"
-    contact_deviations = POD_PAD_CONTACTS
+    contact_deviations = CONTACT_DEVIATIONS
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = (
         "coffee_pod",

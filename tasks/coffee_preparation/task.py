@@ -76,7 +76,7 @@ RANGES = {
 
 # Deliberate departures from the geoms' mixed contact parameters (rgen_jax/sim/scene.py): the
 # pod's as Coffee's, and the mug's pad contacts stiffer still.
-CONTACT_DEVIATIONS = coffee.POD_PAD_CONTACTS + (
+CONTACT_DEVIATIONS = coffee.CONTACT_DEVIATIONS + (
     ContactDeviation(
         "mug_*",
         "finger?_pad_collision",
@@ -85,6 +85,14 @@ CONTACT_DEVIATIONS = coffee.POD_PAD_CONTACTS + (
         "by at most 12 degrees before it is set down",
         solref=(0.004, 1.0),
         solimp=(0.99, 0.999, 0.001),
+    ),
+    ContactDeviation(
+        "mug_*",
+        "coffee_machine_*",
+        reason="as the pod's machine contacts (tasks/coffee/task.py): the mug (solref 0.001, "
+        "solimp 0.998) on the drip plate and against the tower at MuJoCo's default stiffness",
+        solref=(0.02, 1.0),
+        solimp=(0.9, 0.95, 0.001),
     ),
 )
 
