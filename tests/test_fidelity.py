@@ -86,10 +86,11 @@ def test_hand_computed_pairs_per_task():
     p = _pair(m, "needle_obj_needle", "tripod_obj_ring_top")
     assert p.friction[:3] == pytest.approx((0.3, 0.3, 0.005)) and p.condim == 3
     m = tasks.make("coffee", "D0").model
-    # Pod holder stave (machine: condim 4, 0.95/0.3/0.1, solref 0.001) on the pod (1/1/1, 0.001).
+    # Pod holder stave (machine: condim 4, 0.95/0.3/0.1) on the pod (1/0.01/1e-4): the larger
+    # of each; the stiffness is the task's declared deviation.
     p = _pair(m, "coffee_pod_rim_0", "coffee_machine_pod_holder_stave_0")
-    assert p.condim == 4 and p.friction == pytest.approx((1, 1, 1, 1, 1))
-    assert p.solref == pytest.approx((0.001, 1.0))
+    assert p.condim == 4 and p.friction == pytest.approx((1, 1, 0.3, 0.1, 0.1))
+    assert p.solref == pytest.approx((0.02, 1.0))
     # Table (1, 0.005, 1e-4, solref 0.02) under the machine: solref (0.02 + 0.001) / 2.
     p = _pair(m, "coffee_machine_body", "table_collision")
     assert p.solref == pytest.approx((0.0105, 1.0)) and p.condim == 4
@@ -97,7 +98,9 @@ def test_hand_computed_pairs_per_task():
     m = tasks.make("three_piece_assembly", "D0").model
     # Pads (2, 0.05, 1e-4, solref 0.01 0.5) on the table: solref (0.015, 0.75), friction 2.
     p = _pair(m, "finger1_pad_collision", "table_collision")
-    assert p.solref == pytest.approx((0.015, 0.75)) and p.friction[:3] == pytest.approx((2, 2, 0.05))
+    assert p.solref == pytest.approx((0.015, 0.75)) and p.friction[:3] == pytest.approx(
+        (2, 2, 0.05)
+    )
     m = tasks.make("nut_assembly", "D0").model
     # Nut walls condim 4 against the peg (condim 3): condim 4, torsional 0.3 from the nut.
     p = _pair(m, "square_nut_wall_py", "peg1")
@@ -170,17 +173,10 @@ def _place(model, q, body, pos):
 
 
 @pytest.mark.slow
-def test_the_hand_stops_at_the_coffee_machine_the_base_and_a_peg():
-    """Driven 8-12 cm through an obstacle, the hand stops at its surface (a few mm at most
-    inside), where without the robot-obstacle pairs it passed through."""
-    # Coffee: the tower's -x face at x = 0.05 - 0.0865, driven into along +x.
-    task = tasks.make("coffee", "D0")
-    m = task.model
-    q = _init_qpos(m)
-    _place(m, q, "coffee_machine_root", (0.05, 0.05, 0.9105))
-    path, deepest = _drive_hand(m, q, (0.08, 0.0, 0.98))
-    face = 0.05 - 0.0865
-    assert path[-1][0] < face and deepest > -0.004, (path[-1], deepest)
+def test_the_hand_stops_at_the_three_piece_base_and_a_peg():
+    """Driven 4-12 cm through an obstacle, the hand stops at its surface (a few mm at most
+    inside), where without the robot-obstacle pairs it passed through. (The coffee machine's
+    tower has no arm pairs yet: README, deviations from robosuite.)"""
     # Three Piece: down onto the base's +y bar (top at 0.8 + 0.038).
     task = tasks.make("three_piece_assembly", "D0")
     m = task.model

@@ -54,7 +54,13 @@ class ReferenceSim:
         self.config = config or ctl.ControllerConfig()
         self.n_substeps = n_substeps
         self.idx = ctl.RobotIndex.from_model(model)
-        self._mx = mjx.put_model(model, impl="jax")
+        # The controller reads kinematics, the mass matrix and bias forces only: it gets them from
+        # a copy without constraints, so a C state with more contacts than MJX's fixed contact
+        # slots still converts.
+        self._kin_model = copy.deepcopy(model)
+        self._kin_model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        self._kin_data = mujoco.MjData(self._kin_model)
+        self._mx = mjx.put_model(self._kin_model, impl="jax")
         cfg, idx, mx = self.config, self.idx, self._mx
 
         def torques(d, cs):
@@ -66,7 +72,10 @@ class ReferenceSim:
         self.cs = None
 
     def _mjx_data(self) -> mjx.Data:
-        return mjx.put_data(self.model, self.data, impl="jax")
+        kd = self._kin_data
+        kd.qpos[:], kd.qvel[:] = self.data.qpos, self.data.qvel
+        mujoco.mj_forward(self._kin_model, kd)
+        return mjx.put_data(self._kin_model, kd, impl="jax")
 
     def reset(self, qpos: np.ndarray) -> None:
         """Start at `qpos` at rest; the controller's goals at the current pose."""

@@ -19,9 +19,9 @@
 <mujoco model="coffee">
   <include file="../common/arena.xml"/>
   <include file="../common/panda.xml"/>
-  <!-- 10 solver iterations and impratio 1 (arena: 4 and 20): with impratio 20 the 6.7 g pod
-       held in the pinch now and then blows up (about 1 in 2 episodes on the CPU); at 1 it did not. -->
-  <option iterations="10" impratio="1"/>
+  <!-- impratio 1 (arena: robosuite's 20): with 20 the 6.7 g pod held in the pinch now and then
+       blows up (about 1 in 2 episodes on the CPU); at 1 it did not. -->
+  <option impratio="1"/>
   <custom>
     <numeric name="max_contact_points" data="40"/>
   </custom>
@@ -31,8 +31,11 @@
       <geom contype="0" conaffinity="0" density="1000" friction="0.95 0.3 0.1" condim="4"
             solref="0.001 1" solimp="0.998 0.998 0.001" material="machine"/>
     </default>
+    <!-- The pod's torsional friction is 0.01, not robosuite's 1 (friction="1 1 1"): a torsional
+         coefficient of 1 m on a 2 cm pod spins it up and blows up MJX at rest in the drawer and
+         under the lid (Coffee D2 CPU sample of 8: 3 succeeded, 6 unstable; at 0.01 8 and 0). -->
     <default class="pod">
-      <geom contype="0" conaffinity="0" density="170" friction="1 1 1" condim="4"
+      <geom contype="0" conaffinity="0" density="170" friction="1 0.01 0.0001" condim="4"
             solref="0.001 1" solimp="0.998 0.998 0.001" material="pod"/>
     </default>
   </default>
@@ -285,9 +288,24 @@
     <pair geom1="coffee_machine_lid_main" geom2="hand_collision"/>
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_4"/>
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_12"/>
-    <!-- The arm does not collide with the tower, ridge, bracket or drip plate: the scripted
-         carry to the holder sweeps the hand through the tower in some D2 resets, and the pod
-         squeezed between them blows up (README, deviations from robosuite). -->
+    <!-- The hand, fingers and wrist meet the machine instead of passing through it (not the
+         holder's 16 staves, which would cost 48 more pairs). -->
+    <pair geom1="coffee_machine_body" geom2="hand_collision"/>
+    <pair geom1="coffee_machine_body" geom2="finger1_collision"/>
+    <pair geom1="coffee_machine_body" geom2="finger2_collision"/>
+    <pair geom1="coffee_machine_body" geom2="link7_collision"/>
+    <pair geom1="coffee_machine_ridge" geom2="hand_collision"/>
+    <pair geom1="coffee_machine_ridge" geom2="finger1_collision"/>
+    <pair geom1="coffee_machine_ridge" geom2="finger2_collision"/>
+    <pair geom1="coffee_machine_ridge" geom2="link7_collision"/>
+    <pair geom1="coffee_machine_bracket" geom2="hand_collision"/>
+    <pair geom1="coffee_machine_bracket" geom2="finger1_collision"/>
+    <pair geom1="coffee_machine_bracket" geom2="finger2_collision"/>
+    <pair geom1="coffee_machine_bracket" geom2="link7_collision"/>
+    <pair geom1="coffee_machine_base_g0" geom2="finger1_collision"/>
+    <pair geom1="coffee_machine_base_g0" geom2="finger2_collision"/>
+    <pair geom1="coffee_machine_base_g0" geom2="finger1_pad_collision"/>
+    <pair geom1="coffee_machine_base_g0" geom2="finger2_pad_collision"/>
     <!-- /machine pairs -->
     <pair geom1="finger1_pad_collision" geom2="table_collision"/>
     <pair geom1="finger2_pad_collision" geom2="table_collision"/>

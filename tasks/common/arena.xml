@@ -5,7 +5,9 @@
   impratio 20 and its air (density 1.2, viscosity 2e-5). The air matters: robosuite's Panda links
   carry inflated inertias (0.05-0.4 kg m^2), and MuJoCo's inertia-box drag of those boxes resists
   a wrist turn with torques of several Nm (rgen_jax/sim/reference.py checks the paths). MJX has
-  the inertia-box fluid model for Euler only, not for implicitfast.
+  the inertia-box fluid model for Euler only, not for implicitfast. The solver runs 10 Newton
+  iterations (robosuite: 100): at 4 the 7.6 g needle resting on its handle gained energy and a
+  pushed box was thrown; at 10 the eef path and a push match C MuJoCo at 100 (README).
 -->
 <mujoco model="table_arena">
   <compiler angle="radian" autolimits="true"/>

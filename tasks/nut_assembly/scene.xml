@@ -13,9 +13,8 @@
 <mujoco model="nut_assembly">
   <include file="../common/arena.xml"/>
   <include file="../common/panda.xml"/>
-  <!-- 10 solver iterations (arena: 4), as the other task scenes: held light objects need them.
-       impratio 1 (arena: 20), as Coffee and Three Piece Assembly. -->
-  <option iterations="10" impratio="1"/>
+  <!-- impratio 1 (arena: robosuite's 20), as Coffee and Three Piece Assembly. -->
+  <option impratio="1"/>
   <custom>
     <numeric name="max_contact_points" data="32"/>
   </custom>

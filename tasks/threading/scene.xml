@@ -9,10 +9,6 @@
 <mujoco model="threading">
   <include file="../common/arena.xml"/>
   <include file="../common/panda.xml"/>
-  <!-- 10 solver iterations (arena: 4): with 4, the 7.6 g needle resting on its handle gains
-       energy under robosuite's elliptic cone / impratio 20 and is flung within ~3 s, and the
-       scripted demos fail; 10 keeps it at rest (docs/benchmarks.md, "Threading physics"). -->
-  <option iterations="10"/>
   <custom>
     <numeric name="max_contact_points" data="32"/>
   </custom>

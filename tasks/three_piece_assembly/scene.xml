@@ -13,11 +13,10 @@
 <mujoco model="three_piece_assembly">
   <include file="../common/arena.xml"/>
   <include file="../common/panda.xml"/>
-  <!-- 10 solver iterations (arena: 4), as the other task scenes: held light objects need them.
-       impratio 1 (arena: 20), as Coffee: with 20 a seated piece_2, perched on the base's rim by
+  <!-- impratio 1 (arena: robosuite's 20), as Coffee: with 20 a seated piece_2, perched on the base's rim by
        its 3 mm leg overlap, yawed 4 degrees and walked 2.5 cm out of the success band within 10
        control steps; with 1 it rests still (tests/test_three_piece_assembly.py). -->
-  <option iterations="10" impratio="1"/>
+  <option impratio="1"/>
   <custom>
     <numeric name="max_contact_points" data="40"/>
   </custom>
