@@ -141,10 +141,10 @@ def _drive_hand(model, qpos, target, steps=30):
     the eef positions and the deepest robot contact (m, negative = penetration)."""
     sim = ReferenceSim(robosuite_model(model))
     sim.reset(qpos)
+    arm = ("link", "right_", "left", "finger")
     robot = {
-        i for i in range(model.ngeom)
-        if model.body(int(model.geom_bodyid[i])).name.startswith(("link", "right_", "left", "finger"))
-    }  # fmt: skip
+        i for i in range(model.ngeom) if model.body(int(model.geom_bodyid[i])).name.startswith(arm)
+    }
     deepest, path = 0.0, []
     for _ in range(steps):
         pos, _ = sim.eef()
