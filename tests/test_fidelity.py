@@ -325,23 +325,6 @@ def test_agentview_pose_and_camera_set_as_mimicgen(name, pose, cameras):
 # -- Controller semantics and the tolerant grasp ---------------------------------------------
 
 
-def test_zero_rotation_keeps_the_orientation_goal(env):
-    """robosuite 1.4.1: an all-zero rotation delta keeps the previous orientation goal; any
-    non-zero one rotates the current orientation; joint mode holds the goal at the pose."""
-    state = env.reset(jax.random.PRNGKey(0))
-    cfg, idx = env.config.controller, env.robot
-    old = geometry.axis_angle_to_mat(jnp.array([0.0, 0.0, 0.3]))
-    cs = state.ctrl.replace(goal_rot=old)
-    kept = ctl.set_osc_goal(cfg, idx, state.data, cs, jnp.array([0.2, 0, 0, 0, 0, 0.0]))
-    np.testing.assert_allclose(np.asarray(kept.goal_rot), np.asarray(old), atol=1e-7)
-    turned = ctl.set_osc_goal(cfg, idx, state.data, cs, jnp.array([0, 0, 0, 0, 0, 1e-3]))
-    rot = state.data.site_xmat[idx.eef_site].reshape(3, 3)
-    want = geometry.axis_angle_to_mat(jnp.array([0, 0, 0.5e-3])) @ rot
-    np.testing.assert_allclose(np.asarray(turned.goal_rot), np.asarray(want), atol=1e-6)
-    held = ctl.hold_goal(idx, state.data, cs)
-    np.testing.assert_allclose(np.asarray(held.goal_rot), np.asarray(rot), atol=1e-7)
-
-
 def _contacts(pairs):
     geom = np.array(pairs, np.int32).reshape(-1, 2)
     dist = np.full(len(geom), -1e-4)

@@ -168,23 +168,18 @@ def _arm_mass_matrix(m: mjx.Model, idx: RobotIndex, d: mjx.Data) -> jax.Array:
 def set_osc_goal(
     cfg: ControllerConfig, idx: RobotIndex, d: mjx.Data, cs: ControllerState, arm_action: jax.Array
 ) -> ControllerState:
-    """robosuite 1.4.1 `OSC.set_goal` with control_delta: goal position = current eef position
-    + scaled delta; goal orientation = rotated current orientation, but only when some rotation
-    delta is non-zero (`math.isclose(x, 0)` is exact equality): an all-zero rotation keeps the
-    previous orientation goal, so a pure translation does not let the orientation drift."""
+    """robosuite `OSC.set_goal` with control_delta: goal = current eef pose + scaled delta.
+
+    A zero rotation delta sets the goal to the current orientation (robosuite 1.5); robosuite
+    1.4.1 keeps the previous orientation goal then. The scripted demonstrators are tuned to this
+    one (README, deviations from robosuite)."""
     a = jnp.clip(arm_action, -1.0, 1.0)
     dpos = a[:3] * cfg.max_delta_pos
     drot = a[3:6] * cfg.max_delta_rot
     rot = d.site_xmat[idx.eef_site].reshape(3, 3)
-    goal_rot = jnp.where(jnp.any(drot != 0.0), geometry.axis_angle_to_mat(drot) @ rot, cs.goal_rot)
-    return cs.replace(goal_pos=d.site_xpos[idx.eef_site] + dpos, goal_rot=goal_rot)
-
-
-def hold_goal(idx: RobotIndex, d: mjx.Data, cs: ControllerState) -> ControllerState:
-    """OSC goals at the current eef pose: what robosuite's controller holds after a reset. Joint
-    mode sets it every step, so OSC takes over from where the joint-mode motion ended."""
     return cs.replace(
-        goal_pos=d.site_xpos[idx.eef_site], goal_rot=d.site_xmat[idx.eef_site].reshape(3, 3)
+        goal_pos=d.site_xpos[idx.eef_site] + dpos,
+        goal_rot=geometry.axis_angle_to_mat(drot) @ rot,
     )
 
 

@@ -240,7 +240,7 @@ class Env:
                 raise ValueError(
                     f"joint actions are (8,) (7 joint targets + gripper), got {action.shape}"
                 )
-            cs = ctl.hold_goal(idx, data, cs).replace(joint_goal=action[:7])
+            cs = cs.replace(joint_goal=action[:7])
             torques_fn = ctl.joint_torques
             grip_cmd = action[-1]
         elif mode == MIXED:
@@ -250,10 +250,7 @@ class Env:
                 )
             use_joint = action[0] > 0.5
             osc, joint = action[1:8], action[8:16]
-            osc_cs = ctl.set_osc_goal(ccfg, idx, data, cs, osc[:6])
-            held = ctl.hold_goal(idx, data, cs)
-            cs = jax.tree.map(lambda h, o: jnp.where(use_joint, h, o), held, osc_cs)
-            cs = cs.replace(joint_goal=joint[:7])
+            cs = ctl.set_osc_goal(ccfg, idx, data, cs, osc[:6]).replace(joint_goal=joint[:7])
 
             def torques_fn(ccfg, m, idx, d, c):
                 return jnp.where(

@@ -37,7 +37,7 @@
   </default>
   <default>
     <default class="mug">
-      <geom type="box" contype="0" conaffinity="0" density="100" friction="1 1 1" condim="4"
+      <geom type="box" contype="0" conaffinity="0" density="100" friction="1 1 1"
             solref="0.001 1" solimp="0.998 0.998 0.001" margin="0.001" material="mug"/>
     </default>
     <default class="drawer">

@@ -82,7 +82,10 @@ CONTACT_DEVIATIONS = coffee.CONTACT_DEVIATIONS + (
         "finger?_pad_collision",
         reason="held by its handle 6.3 cm from its axis, the 11.6 g mug turns the grip: at the "
         "mixed stiffness it crept round in the pads by up to 80 degrees while carried; at these "
-        "by at most 12 degrees before it is set down",
+        "by at most 12 degrees before it is set down; torsional friction (condim 4) at 0.01, "
+        "as the pod's (the mug's own friction 1 1 1 would make it 1 m)",
+        condim=4,
+        friction=(2.0, 2.0, 0.01, 0.0001, 0.0001),
         solref=(0.004, 1.0),
         solimp=(0.99, 0.999, 0.001),
     ),
@@ -136,7 +139,7 @@ class CoffeePreparation(Task):
                       horizontal_radius=DRAWER_RADIUS, reference=ref),
             Placement(mx, my, myaw, z_offset=0.0, bottom_offset=coffee.MACHINE_BOTTOM,
                       horizontal_radius=MACHINE_RADIUS, reference=ref),
-            Placement(ux, uy, uyaw, z_offset=0.02, bottom_offset=MUG_BOTTOM,  # MimicGen's
+            Placement(ux, uy, uyaw, z_offset=0.0, bottom_offset=MUG_BOTTOM,
                       horizontal_radius=MUG_RADIUS, reference=ref),
         )  # fmt: skip
 
