@@ -102,12 +102,16 @@ def test_hand_computed_pairs_per_task():
         (2, 2, 0.05)
     )
     m = tasks.make("nut_assembly", "D0").model
-    # Nut walls condim 4 against the peg (condim 3): condim 4, torsional 0.3 from the nut.
-    p = _pair(m, "square_nut_wall_py", "peg1")
-    assert p.condim == 4 and p.friction[2] == pytest.approx(0.3)
-    # The -x wall carries rolling friction 0.2 (robosuite square-nut.xml), the others 0.1.
-    assert _pair(m, "square_nut_wall_nx", "peg1").friction[3] == pytest.approx(0.2)
-    assert _pair(m, "square_nut_wall_px", "peg1").friction[3] == pytest.approx(0.1)
+    # Pad on the square peg (1, 0.005, 1e-4, solref 0.02): the pad's friction, solref halfway.
+    p = _pair(m, "finger1_pad_collision", "peg1")
+    assert p.solref == pytest.approx((0.015, 0.75)) and p.friction[:3] == pytest.approx(
+        (2, 2, 0.05)
+    )
+    # The nuts' own pairs are a declared deviation (MuJoCo's defaults); their geoms are
+    # robosuite's: the -x wall carries rolling friction 0.2 (square-nut.xml), the others 0.1.
+    assert _pair(m, "square_nut_wall_py", "peg1") == scene.PAIR_DEFAULTS
+    assert m.geom("square_nut_wall_nx").friction[2] == pytest.approx(0.2)
+    assert m.geom("square_nut_wall_px").friction[2] == pytest.approx(0.1)
     m = tasks.make("coffee_preparation", "D0").model
     # Mug (margin 0.001) on the table: the larger margin.
     p = _pair(m, "mug_floor", "table_collision") if _has(m, "mug_floor") else None

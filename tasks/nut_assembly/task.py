@@ -54,9 +54,23 @@ CONTACT_DEVIATIONS = (
         "finger?_pad_collision",
         reason="held by its handle 5-6 cm off its centre, the nut crept round in the pads by "
         "35-88 degrees at MuJoCo's default stiffness (2 of 4 D2 demos succeeded), by 8-30 at "
-        "these (4 of 4)",
+        "these (4 of 4); torsional friction 0.01 at condim 4",
+        condim=4,
+        friction=(2.0, 2.0, 0.01, 0.0001, 0.0001),
         solref=(0.004, 1.0),
         solimp=(0.99, 0.999, 0.001),
+    ),
+    ContactDeviation(
+        "*_nut_*",
+        "*",
+        reason="MuJoCo's pair defaults (condim 3, friction 1, solref 0.02, solimp 0.9 0.95) for "
+        "the nuts' other contacts instead of the mix of robosuite's nut (condim 4, torsional "
+        "0.3, solimp 0.998): at the mix the scripted demonstrator's D2 CPU sample of 8 fell to "
+        "2 (2 unstable), with these it is 7; kept until the demonstrator is retuned",
+        condim=3,
+        friction=(1.0, 1.0, 0.005, 0.0001, 0.0001),
+        solref=(0.02, 1.0),
+        solimp=(0.9, 0.95, 0.001),
     ),
 )
 
