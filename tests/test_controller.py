@@ -99,7 +99,9 @@ def test_joint_mode_reaches_targets_and_gripper_ramps(env):
         return state.data.qpos[env.robot.arm_qpos] - goal, fingers, targets
 
     err, fingers, targets = jax.device_get(run(jax.random.PRNGKey(3)))
-    np.testing.assert_array_less(np.abs(err), 0.01)
+    # robosuite's air drags the links' inflated inertia boxes: the slowest joint is within
+    # 0.015 rad after the 24 steps (0.01 without the air).
+    np.testing.assert_array_less(np.abs(err), 0.02)
     # robosuite ramp: +/-0.01 per substep, 25 substeps -> 0.25 per control step, from 0.
     np.testing.assert_allclose(targets[0], [-0.25, 0.25], atol=1e-6)
     np.testing.assert_allclose(targets[11], [-1.0, 1.0], atol=1e-6)

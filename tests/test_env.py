@@ -104,9 +104,11 @@ def test_auto_reset_resets_exactly_the_finished_envs(env, batched):
     np.testing.assert_array_equal(np.asarray(out.info["truncated"]), [False, True, False, False])
     np.testing.assert_array_equal(np.asarray(out.info["unstable"]), [False, False, True, False])
     np.testing.assert_array_equal(np.asarray(out.step), [1, 0, 0, 1])
-    # Unfinished envs are exactly the plain step; finished ones are fresh resets from their key.
+    # Unfinished envs are the plain step (to float32 round-off: the two programs compile
+    # differently); finished ones are fresh resets from their key.
     for i in (0, 3):
-        np.testing.assert_array_equal(np.asarray(out.data.qpos[i]), np.asarray(plain.data.qpos[i]))
+        np.testing.assert_allclose(np.asarray(out.data.qpos[i]), np.asarray(plain.data.qpos[i]),
+                                   atol=1e-7)  # fmt: skip
     for i in (1, 2):
         fresh = jax.jit(env.reset_physics)(jax.random.split(state.rng[i])[1])[0]
         np.testing.assert_allclose(out.data.qpos[i], fresh.qpos, atol=1e-6)

@@ -113,17 +113,12 @@ def test_hand_computed_pairs_per_task():
     assert m.geom("square_nut_wall_nx").friction[2] == pytest.approx(0.2)
     assert m.geom("square_nut_wall_px").friction[2] == pytest.approx(0.1)
     m = tasks.make("coffee_preparation", "D0").model
-    # Mug (margin 0.001) on the table: the larger margin.
-    p = _pair(m, "mug_floor", "table_collision") if _has(m, "mug_floor") else None
-    if p is not None:
-        assert p.margin == pytest.approx(0.001)
+    # The drawer's handle (1, 0.005, 1e-4) against a pad: the pad's friction, solref halfway.
+    p = _pair(m, "drawer_handle_bar", "finger1_pad_collision")
+    assert p.solref == pytest.approx((0.015, 0.75)) and p.friction[0] == pytest.approx(2.0)
     # A deviation: the mug's pad contacts stiffer than the mix, the rest mixed (condim 4).
     p = _pair(m, "mug_handle_bar", "finger1_pad_collision")
     assert p.solref == pytest.approx((0.004, 1.0)) and p.condim == 4
-
-
-def _has(m, geom):
-    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, geom) >= 0
 
 
 def test_a_deviation_that_matches_nothing_is_an_error(tmp_path):

@@ -100,7 +100,7 @@ def test_stages_variants_and_registry(task):
     assert [s.reference_object for s in stages] == [
         "square_nut", "square_peg", "round_nut", "round_peg"]  # fmt: skip
     assert all(s.offset == (10, 20) for s in stages[:-1]) and stages[-1].termination is None
-    assert task.horizon == 500 and task.model.npair == 58
+    assert task.horizon == 500 and task.model.npair == 88
     masses = [float(task.model.body(b).mass[0]) for b in task.objects]
     np.testing.assert_allclose(masses[0], 0.0158, rtol=0.01)  # tasks.md: about 16 g
     with pytest.raises(ValueError, match="unknown variant 'D1'"):

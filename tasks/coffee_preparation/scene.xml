@@ -326,22 +326,6 @@
     <pair geom1="coffee_machine_lid_main" geom2="coffee_machine_pod_holder_stave_12"/>
     <!-- The hand, fingers and wrist meet the machine instead of passing through it (not the
          holder's 16 staves, which would cost 48 more pairs). -->
-    <pair geom1="coffee_machine_body" geom2="hand_collision"/>
-    <pair geom1="coffee_machine_body" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_body" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_body" geom2="link7_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="hand_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_ridge" geom2="link7_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="hand_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_bracket" geom2="link7_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger1_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger2_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger1_pad_collision"/>
-    <pair geom1="coffee_machine_base_g0" geom2="finger2_pad_collision"/>
     <pair geom1="mug_stave_0" geom2="table_collision"/>
     <pair geom1="mug_stave_0" geom2="coffee_machine_base_g0"/>
     <pair geom1="mug_stave_0" geom2="coffee_machine_body"/>

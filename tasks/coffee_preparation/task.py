@@ -91,11 +91,16 @@ CONTACT_DEVIATIONS = coffee.CONTACT_DEVIATIONS + (
     ),
     ContactDeviation(
         "mug_*",
-        "coffee_machine_*",
-        reason="as the pod's machine contacts (tasks/coffee/task.py): the mug (solref 0.001, "
-        "solimp 0.998) on the drip plate and against the tower at MuJoCo's default stiffness",
+        "*",
+        reason="MuJoCo's pair defaults (condim 3, friction 1, solref 0.02, solimp 0.9 0.95, no "
+        "margin) for the mug's other contacts instead of the mix of robosuite's mug (friction "
+        "1 1 1, solref 0.001, solimp 0.998, margin 0.001): at the mix the mug spun up and was "
+        "launched at the start of D2 episodes (CPU sample of 8: none succeeded)",
+        condim=3,
+        friction=(1.0, 1.0, 0.005, 0.0001, 0.0001),
         solref=(0.02, 1.0),
         solimp=(0.9, 0.95, 0.001),
+        margin=0.0,
     ),
 )
 
