@@ -69,6 +69,14 @@ class ContactDeviation:
         return dataclasses.replace(p, **changes)
 
 
+def at_pair_defaults(geom1: str, geom2: str, reason: str, **more) -> ContactDeviation:
+    """A deviation that keeps MuJoCo's pair defaults (condim 3, friction 1, solref 0.02,
+    solimp 0.9 0.95) for the matching pairs; `more` sets further fields (e.g. margin)."""
+    d = PAIR_DEFAULTS
+    return ContactDeviation(geom1, geom2, reason, condim=d.condim, friction=d.friction,
+                            solref=d.solref, solimp=d.solimp[:3], **more)  # fmt: skip
+
+
 def mix_pair(m: mujoco.MjModel, g1: int, g2: int) -> PairParams:
     """The contact parameters MuJoCo gives geoms `g1` and `g2` when they collide by
     contype/conaffinity (engine_collision_driver.c, `mj_contactParam`): the higher-priority

@@ -93,16 +93,27 @@ def drawer_pairs() -> list[str]:
     return pairs
 
 
-ARM = ("hand_collision", "finger1_collision", "finger2_collision", "finger1_pad_collision",
-       "finger2_pad_collision", "link7_collision")
-TOWER = ("coffee_machine_body", "coffee_machine_ridge", "coffee_machine_bracket",
-         "coffee_machine_base_g0")
+ARM = (
+    "hand_collision",
+    "finger1_collision",
+    "finger2_collision",
+    "finger1_pad_collision",
+    "finger2_pad_collision",
+    "link7_collision",
+)
+TOWER = (
+    "coffee_machine_body",
+    "coffee_machine_ridge",
+    "coffee_machine_bracket",
+    "coffee_machine_base_g0",
+)
 
 
 def _machine_pairs(block: str) -> str:
     """Coffee's machine pairs without the arm's pairs with the tower, ridge, bracket and drip
     plate: the scripted mug placement and lid opening work beside the tower, and with those
     pairs the demonstrator never placed the mug (README, deviations from robosuite)."""
+
     def keep(line: str) -> bool:
         return not (any(f'"{a}"' in line for a in ARM) and any(f'"{t}"' in line for t in TOWER))
 

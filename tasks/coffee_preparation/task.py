@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
 
-from rgen_jax.sim import contacts
+from rgen_jax.sim import contacts, scene
 from rgen_jax.sim.placement import Placement, sample_placements
 from rgen_jax.sim.scene import ContactDeviation
 from rgen_jax.task import Stage, Task
@@ -89,17 +89,13 @@ CONTACT_DEVIATIONS = coffee.CONTACT_DEVIATIONS + (
         solref=(0.004, 1.0),
         solimp=(0.99, 0.999, 0.001),
     ),
-    ContactDeviation(
+    scene.at_pair_defaults(
         "mug_*",
         "*",
-        reason="MuJoCo's pair defaults (condim 3, friction 1, solref 0.02, solimp 0.9 0.95, no "
+        "MuJoCo's pair defaults (condim 3, friction 1, solref 0.02, solimp 0.9 0.95, no "
         "margin) for the mug's other contacts instead of the mix of robosuite's mug (friction "
         "1 1 1, solref 0.001, solimp 0.998, margin 0.001): at the mix the mug spun up and was "
         "launched at the start of D2 episodes (CPU sample of 8: none succeeded)",
-        condim=3,
-        friction=(1.0, 1.0, 0.005, 0.0001, 0.0001),
-        solref=(0.02, 1.0),
-        solimp=(0.9, 0.95, 0.001),
         margin=0.0,
     ),
 )

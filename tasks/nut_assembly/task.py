@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
 
-from rgen_jax.sim import contacts
+from rgen_jax.sim import contacts, scene
 from rgen_jax.sim.placement import Placement
 from rgen_jax.sim.scene import ContactDeviation
 from rgen_jax.task import Stage, Task
@@ -60,17 +60,13 @@ CONTACT_DEVIATIONS = (
         solref=(0.004, 1.0),
         solimp=(0.99, 0.999, 0.001),
     ),
-    ContactDeviation(
+    scene.at_pair_defaults(
         "*_nut_*",
         "*",
-        reason="MuJoCo's pair defaults (condim 3, friction 1, solref 0.02, solimp 0.9 0.95) for "
+        "MuJoCo's pair defaults (condim 3, friction 1, solref 0.02, solimp 0.9 0.95) for "
         "the nuts' other contacts instead of the mix of robosuite's nut (condim 4, torsional "
         "0.3, solimp 0.998): at the mix the scripted demonstrator's D2 CPU sample of 8 fell to "
         "2 (2 unstable), with these it is 7; kept until the demonstrator is retuned",
-        condim=3,
-        friction=(1.0, 1.0, 0.005, 0.0001, 0.0001),
-        solref=(0.02, 1.0),
-        solimp=(0.9, 0.95, 0.001),
     ),
 )
 
