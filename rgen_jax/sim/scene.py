@@ -69,6 +69,16 @@ class ContactDeviation:
         return dataclasses.replace(p, **changes)
 
 
+# The stiff pad contact of a held object swinging on a handle (Nut Assembly's nuts, Coffee
+# Preparation's mug): torsional friction 0.01 at condim 4, solref 0.004, solimp 0.99 0.999.
+HELD_BY_HANDLE = {
+    "condim": 4,
+    "friction": (2.0, 2.0, 0.01, 0.0001, 0.0001),
+    "solref": (0.004, 1.0),
+    "solimp": (0.99, 0.999, 0.001),
+}
+
+
 def at_pair_defaults(geom1: str, geom2: str, reason: str, **more) -> ContactDeviation:
     """A deviation that keeps MuJoCo's pair defaults (condim 3, friction 1, solref 0.02,
     solimp 0.9 0.95) for the matching pairs; `more` sets further fields (e.g. margin)."""

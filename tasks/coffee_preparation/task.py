@@ -84,10 +84,7 @@ CONTACT_DEVIATIONS = coffee.CONTACT_DEVIATIONS + (
         "mixed stiffness it crept round in the pads by up to 80 degrees while carried; at these "
         "by at most 12 degrees before it is set down; torsional friction (condim 4) at 0.01, "
         "as the pod's (the mug's own friction 1 1 1 would make it 1 m)",
-        condim=4,
-        friction=(2.0, 2.0, 0.01, 0.0001, 0.0001),
-        solref=(0.004, 1.0),
-        solimp=(0.99, 0.999, 0.001),
+        **scene.HELD_BY_HANDLE,
     ),
     scene.at_pair_defaults(
         "mug_*",

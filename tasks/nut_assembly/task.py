@@ -55,10 +55,7 @@ CONTACT_DEVIATIONS = (
         reason="held by its handle 5-6 cm off its centre, the nut crept round in the pads by "
         "35-88 degrees at MuJoCo's default stiffness (2 of 4 D2 demos succeeded), by 8-30 at "
         "these (4 of 4); torsional friction 0.01 at condim 4",
-        condim=4,
-        friction=(2.0, 2.0, 0.01, 0.0001, 0.0001),
-        solref=(0.004, 1.0),
-        solimp=(0.99, 0.999, 0.001),
+        **scene.HELD_BY_HANDLE,
     ),
     scene.at_pair_defaults(
         "*_nut_*",
