@@ -201,16 +201,22 @@ def nearest_turn(delta: jax.Array, period: float) -> jax.Array:
     return delta - period * jnp.round(delta / period)
 
 
-def wrist_turn(delta: jax.Array, period: float, q7: jax.Array, margin: float = 0.4) -> jax.Array:
+def wrist_turn(
+    delta: jax.Array, period: float, q7: jax.Array, margin: float = 0.4, near: float = 0.3
+) -> jax.Array:
     """The smallest turn of a downward hand about the vertical equivalent to `delta` (mod
     `period`) that keeps the wrist (joint 7 at `q7`, which turns such a hand by -1 rad per rad of
     yaw) `margin` inside its limits; if none does, the one that leaves it most central. The
-    predicted end q7 - turn does not change while the hand turns, so the choice holds along the
-    way."""
+    predicted end q7 - turn changes little while the hand turns, so the choice holds along the
+    way; the other joints turn the hand a little too, so a turn within `near` (rad) of done is
+    kept while it leaves the wrist `margin / 4` inside its limits. Without that hysteresis a hand
+    aligned with joint 7 just at `margin` swapped to a turn a period away and back, swinging the
+    held object by tens of degrees."""
     base = nearest_turn(delta, period)
     cands = base + period * jnp.arange(-2, 3)
     cands = cands[jnp.argsort(jnp.abs(cands))]
-    ok = jnp.abs(q7 - cands) < Q7_LIMIT - margin
+    inside = jnp.where(jnp.abs(cands) < near, margin / 4, margin)
+    ok = jnp.abs(q7 - cands) < Q7_LIMIT - inside
     return jnp.where(ok.any(), cands[jnp.argmax(ok)], cands[jnp.argmin(jnp.abs(q7 - cands))])
 
 
