@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
-# Issue 29's GPU figures in one device call: the scripted demonstrator's D2 success of all five
-# tasks (DEMO_EPISODES, default 512, seed 0) and, with GEN=1, MimicGen-mode generation at D2 for
+# Issue 29's GPU figures: the scripted demonstrator's D2 success of TASKS (default all five;
+# DEMO_EPISODES, default 512, seed 0) and, with GEN=1, MimicGen-mode generation at D2 for
 # Threading and Coffee (10 D0 source demos collected first by the same code, one batch of 512).
-# Jobs compile side by side and take turns on the card while timed (bench/_jobs.sh), each bounded
-# by STEP_TIMEOUT seconds. Results: OUT/results.jsonl, the card in OUT/card.txt, log tails in
-# OUT/logs.txt.
+# At most MAX_JOBS (default 2) jobs compile side by side; they take turns on the card while timed
+# (bench/_jobs.sh), each bounded by STEP_TIMEOUT seconds. Seven at once on an H200's 16 cores
+# took longer than 470 s, none done. Results: OUT/results.jsonl, the card in OUT/card.txt, log
+# tails in OUT/logs.txt. Two calls of the 600 s limit:
 #
-#   STEP_TIMEOUT=500 GEN=1 bash bench/fidelity_gpu.sh OUT
+#   STEP_TIMEOUT=540 TASKS="threading coffee three_piece_assembly" bash bench/fidelity_gpu.sh OUT
+#   STEP_TIMEOUT=540 TASKS="nut_assembly coffee_preparation" bash bench/fidelity_gpu.sh OUT
+#   STEP_TIMEOUT=540 TASKS= GEN=1 bash bench/fidelity_gpu.sh OUT
 set -uo pipefail
 out=${1:?usage: fidelity_gpu.sh OUT}
 mkdir -p "$out"
@@ -15,7 +18,8 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/card.
 out_final=$out
 out=$work  # _jobs.sh's lock and logs go to the scratch folder; results are copied at the end
 . "$(dirname "$0")/_jobs.sh"
-for t in threading coffee three_piece_assembly nut_assembly coffee_preparation; do
+export MAX_JOBS=${MAX_JOBS:-2}
+for t in ${TASKS-threading coffee three_piece_assembly nut_assembly coffee_preparation}; do
   run "demo_$t" python3 bench/demo_success.py --task "$t" --variant D2 \
     --episodes "${DEMO_EPISODES:-512}"
 done
