@@ -57,9 +57,12 @@ def main(argv=None) -> int:
             raise ValueError(f"--steps must be a comma-separated subset of {','.join(known)}")
         default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")
         parallel.make_mesh(args.devices)  # validates --devices
+        # Everything is checked before the run directory is written: a refused command leaves
+        # nothing behind that would refuse the corrected one.
+        task = tasks.make(cfg.task, cfg.variant)
+        tasks.make(cfg.task, cfg.source_variant)
         run = pipeline.Run(args.run or default_run, cfg)
         run.write_config()
-        task = tasks.make(cfg.task, cfg.variant)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -131,11 +131,19 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
     bad = [v for v in cfg.variants if v not in hsp_lib.VARIANTS]
     if bad:
         raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
-    for key in ("n_source", "num_generate", "gen_batch", "bc_steps", "eval_episodes"):
+    positive = ("n_source", "num_generate", "gen_batch", "max_attempts", "bc_steps", "bc_batch",
+                "eval_episodes", "eval_batch")  # fmt: skip
+    for key in positive:
         if getattr(cfg, key) < 1:
-            raise ValueError(f"{key} must be >= 1")
-    if cfg.horizon < 0:
-        raise ValueError("horizon must be >= 0 (0: the task's horizon)")
+            raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
+    if not cfg.bc_lr > 0:
+        raise ValueError(f"bc_lr must be > 0, got {cfg.bc_lr}")
+    if not cfg.hidden or min(cfg.hidden) < 1:
+        raise ValueError(f"hidden must be one or more widths >= 1, got {cfg.hidden}")
+    if not cfg.variants or not cfg.eval_seeds:
+        raise ValueError("variants and eval_seeds must each name at least one")
+    if cfg.horizon < 0 or cfg.videos < 0:
+        raise ValueError("horizon and videos must be >= 0 (horizon 0: the task's horizon)")
     return cfg
 
 

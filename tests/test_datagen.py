@@ -228,6 +228,23 @@ def test_generation_rejects_a_missing_source(tmp_path, capsys):
     assert not (tmp_path / "g.hdf5").exists()
 
 
+def test_generation_never_writes_over_its_source(tmp_path, capsys):
+    """--out naming the source file is refused, --overwrite or not, and the source is kept; a
+    directory given as the source is named as such."""
+    src = tmp_path / "src.hdf5"
+    src.write_bytes(b"the source demos")
+    base = ["--task", "threading", "--source", str(src)]
+    for extra in ([], ["--overwrite"]):
+        out = tmp_path / "." / "src.hdf5"  # the same file, spelt differently
+        assert datagen_cli.main([*base, "--out", str(out), *extra]) == 2
+        assert "is the --source file" in capsys.readouterr().err
+        assert src.read_bytes() == b"the source demos"
+    argv = ["--task", "threading", "--source", str(tmp_path), "--out", str(tmp_path / "g.hdf5")]
+    assert datagen_cli.main(argv) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert not (tmp_path / "g.hdf5").exists()
+
+
 def test_replay_rejects_mismatched_stages(env):
     seg = src_lib.SourceSegments(
         T_world_eef=jnp.zeros((1, 2, 3, 4, 4)),

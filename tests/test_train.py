@@ -167,6 +167,14 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
     assert "unknown variants" in capsys.readouterr().err
     assert train.main(["--task", "threading", "--devices", "9", "--run", str(run)]) == 2
     assert "--devices 9" in capsys.readouterr().err
+    for setting, message in [("variant=D9", "unknown variant 'D9'"),
+                             ("source_variant=D7", "unknown variant 'D7'"),
+                             ("eval_batch=0", "eval_batch must be >= 1"),
+                             ("bc_batch=-1", "bc_batch must be >= 1"),
+                             ("bc_lr=0", "bc_lr must be > 0"),
+                             ("hidden=0", "hidden must be")]:  # fmt: skip
+        assert train.main(["--task", "threading", "--set", setting, "--run", str(run)]) == 2
+        assert message in capsys.readouterr().err, setting
     assert not run.exists()  # nothing written for bad input
     # A run directory made with other settings is refused, not overwritten.
     assert train.main(["--task", "threading", "--preset", "smoke", "--run", str(run),

@@ -254,6 +254,9 @@ def main(argv=None) -> int:
     try:
         if args.num < 1 or args.batch < 1:
             raise ValueError("--num and --batch must be >= 1")
+        # Whatever the flags, the output never replaces the input.
+        if out.resolve() == pathlib.Path(args.source).resolve():
+            raise ValueError(f"--out {out} is the --source file; write the output elsewhere")
         mesh = parallel.make_mesh(args.devices)
         parallel.check_batch(args.batch, mesh)
         if out.exists() and not args.overwrite:

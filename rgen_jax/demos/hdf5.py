@@ -85,6 +85,8 @@ def _require(group, key, where):
 def validate(path: str | pathlib.Path) -> dict:
     """Check layout and shapes; return env_args. Raises DatasetError naming the first problem."""
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a directory, not an HDF5 file")
     if not path.is_file():
         raise DatasetError(f"{path}: no such file")
     try:
