@@ -1,6 +1,7 @@
 """Data generation: transform algebra, stage splits, source selection, source-demo replay."""
 
 import math
+import re
 
 import h5py
 import jax
@@ -226,6 +227,16 @@ def test_generation_rejects_a_missing_source(tmp_path, capsys):
     assert datagen_cli.main(argv) == 2
     assert "no such file" in capsys.readouterr().err
     assert not (tmp_path / "g.hdf5").exists()
+
+
+def test_generation_help_names_the_command_and_only_real_flags(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        datagen_cli.main(["--help"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    assert text.startswith("usage: python -m rgen_jax.datagen")
+    flags = set(re.findall(r"--[a-z][a-z-]+", text))
+    assert "--no-resume" in flags and "--resume" not in flags
 
 
 def test_generation_never_writes_over_its_source(tmp_path, capsys):

@@ -1,5 +1,6 @@
-"""MJX's CPU XLA flag reaches library users: importing rgen_jax sets it before JAX's backend
-starts, and warns where the backend started without it (each case in a fresh interpreter)."""
+"""Process-level behaviour of `import rgen_jax`, each case in a fresh interpreter: MJX's CPU
+XLA flag reaches library users (set before JAX's backend starts, or a warning where it started
+without it), and mujoco-mjx's Warp import failure stays out of the output."""
 
 import os
 import subprocess
@@ -44,3 +45,11 @@ def test_importing_rgen_jax_after_jax_started_warns():
         pytest.skip("this jaxlib (>= 0.11) or a CUDA plugin does not take the flag")
     out = _python("import jax; jax.numpy.zeros(1); import rgen_jax")
     assert "RuntimeWarning" in out.stderr and platform._CPU_FLAG in out.stderr
+
+
+def test_commands_do_not_print_mjxs_warp_import_failure():
+    """mujoco-mjx prints 'Failed to import warp' where Warp is absent; rgen_jax runs MJX's JAX
+    implementation, so no command shows the line."""
+    out = _python("import sys; from rgen_jax.datagen import __main__ as m; m.main(['--help'])")
+    assert out.stdout.startswith("usage: python -m rgen_jax.datagen")
+    assert "Failed to import" not in out.stdout + out.stderr

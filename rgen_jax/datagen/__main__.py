@@ -10,9 +10,10 @@ also carry `skill_info` (phase and stage of every step, initiation poses) for th
 
 Attempts run `--batch` at a time as one jitted `vmap(scan)`; the successful episodes (cut at
 their first successful step) of each batch are written at once to `G.hdf5.parts/`, so a killed
-run resumes where it stopped (`--resume`, the default when the parts folder exists) and never
-leaves a broken file. When `--num` demos exist they are merged into `G.hdf5` (written under a
-temporary name, then renamed) and the statistics are written to `G.stats.json`.
+run started again with the same command resumes where it stopped (`--no-resume` discards the
+parts instead) and never leaves a broken file. When `--num` demos exist they are merged into
+`G.hdf5` (written under a temporary name, then renamed) and the statistics are written to
+`G.stats.json`.
 
 Generated demos store states, actions, low-dimensional observations and datagen_info; camera
 images are not stored (render them from the states with `rgen_jax.sim.render` when needed).
@@ -228,7 +229,11 @@ def prepare(task_name: str, variant: str, source: str, mode: str, selection: str
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m rgen_jax.datagen",
+        description=__doc__,
+        formatter_class=argparse.RawTextHelpFormatter,
+    )
     p.add_argument("--task", required=True)
     p.add_argument("--source", required=True, help="source demos (robomimic HDF5)")
     p.add_argument("--num", type=int, default=1000, help="successful demos to generate")
