@@ -175,6 +175,13 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
                              ("hidden=0", "hidden must be")]:  # fmt: skip
         assert train.main(["--task", "threading", "--set", setting, "--run", str(run)]) == 2
         assert message in capsys.readouterr().err, setting
+    # A step run alone without what the step before it leaves is one error line.
+    for steps, missing in [("evaluate", "models"), ("train", "generated.hdf5"),
+                           ("generate", "source.hdf5")]:  # fmt: skip
+        argv = ["--task", "threading", "--preset", "smoke", "--run", str(run), "--steps", steps]
+        assert train.main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and missing in err and err.count("\n") == 1, err
     assert not run.exists()  # nothing written for bad input
     # A run directory made with other settings is refused, not overwritten.
     assert train.main(["--task", "threading", "--preset", "smoke", "--run", str(run),
