@@ -62,13 +62,15 @@ def main(argv=None) -> int:
         task = tasks.make(cfg.task, cfg.variant)
         tasks.make(cfg.task, cfg.source_variant)
         run = pipeline.Run(args.run or default_run, cfg)
-        # A step run alone needs what the step before it leaves.
-        needs = {"generate": ("source", run.source), "train": ("generate", run.generated),
-                 "evaluate": ("train", run.models)}  # fmt: skip
-        for step, (before, path) in needs.items():
-            given = step == "generate" and args.source
-            if step in steps and before not in steps and not given and not path.exists():
-                raise FileNotFoundError(f"{path} missing: run the {before} step first")
+        # A step run without the step before it needs what that step leaves (unless its own
+        # output exists, when it is skipped).
+        needs = {"generate": ("source", run.source, run.generated),
+                 "train": ("generate", run.generated, run.models),
+                 "evaluate": ("train", run.models, run.eval / "results.json")}  # fmt: skip
+        for step, (before, needed, made) in needs.items():
+            alone = step in steps and before not in steps
+            if alone and not made.exists() and not needed.exists():
+                raise FileNotFoundError(f"{needed} missing: run the {before} step first")
         run.write_config()
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
