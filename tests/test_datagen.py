@@ -1,5 +1,7 @@
 """Data generation: transform algebra, stage splits, source selection, source-demo replay."""
 
+import argparse
+import json
 import math
 import re
 
@@ -213,6 +215,29 @@ def test_generation_cli_writes_a_valid_file_and_resumes(threading_source, tmp_pa
     bad = argv.copy()
     bad[bad.index("threading")] = "coffee"
     assert datagen_cli.main([*bad[:-1], str(tmp_path / "other.hdf5")]) == 2
+
+
+def test_generation_refuses_to_resume_batches_made_otherwise(threading_source, tmp_path, capsys):
+    """Kept batches in OUT.parts/ made with another seed, or with no settings recorded, are not
+    merged into a resumed run: one error line, exit 2, the parts left as they were."""
+    _, _, _, path = threading_source
+    out = tmp_path / "gen.hdf5"
+    parts = tmp_path / "gen.hdf5.parts"
+    parts.mkdir()
+    (parts / "batch_00000.hdf5").write_bytes(b"a kept batch")
+    argv = ["--task", "threading", "--source", str(path), "--variant", "D0", "--mode",
+            "mimicgen", "--seed", "1", "--out", str(out)]  # fmt: skip
+    assert datagen_cli.main(argv) == 2
+    assert "no settings.json" in capsys.readouterr().err
+    made = argparse.Namespace(
+        task="threading", variant="D0", mode="mimicgen", selection=None, seed=0, source=path
+    )
+    settings = datagen_cli._settings(made)
+    (parts / "settings.json").write_text(json.dumps(settings))
+    assert datagen_cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "(seed differ" in err, err
+    assert (parts / "batch_00000.hdf5").read_bytes() == b"a kept batch" and not out.exists()
 
 
 def test_generation_rejects_a_missing_source(tmp_path, capsys):

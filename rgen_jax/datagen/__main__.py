@@ -21,6 +21,7 @@ images are not stored (render them from the states with `rgen_jax.sim.render` wh
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import os
 import pathlib
@@ -228,6 +229,27 @@ def prepare(task_name: str, variant: str, source: str, mode: str, selection: str
     return task, demos, sources, config
 
 
+def _settings(args) -> dict:
+    """What makes the kept batches of a run one dataset; a resume must match them."""
+    digest = hashlib.sha256(pathlib.Path(args.source).read_bytes()).hexdigest()
+    keys = ("task", "variant", "mode", "selection", "seed")
+    return {**{k: getattr(args, k) for k in keys}, "source_sha256": digest}
+
+
+def _check_resume(parts: pathlib.Path, settings: dict) -> None:
+    """Refuse to resume into `parts` where its kept batches were made with other settings."""
+    if not any(parts.glob("batch_*.hdf5")):
+        return
+    path = parts / "settings.json"
+    theirs = json.loads(path.read_text()) if path.exists() else None
+    if theirs != settings:
+        diff = sorted(k for k in settings if theirs is None or theirs.get(k) != settings[k])
+        raise ValueError(
+            f"{parts} holds batches made with other settings ({', '.join(diff)} differ, or no "
+            f"settings.json); pass --no-resume to discard them, or choose another --out"
+        )
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m rgen_jax.datagen",
@@ -266,6 +288,10 @@ def main(argv=None) -> int:
         parallel.check_batch(args.batch, mesh)
         if out.exists() and not args.overwrite:
             raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+        hdf5.validate(args.source)
+        settings = _settings(args)
+        if not args.no_resume:
+            _check_resume(parts, settings)
         task, demos, sources, config = prepare(
             args.task, args.variant, args.source, args.mode, args.selection, args.seed
         )
@@ -275,6 +301,8 @@ def main(argv=None) -> int:
     if args.no_resume and parts.exists():
         for f in parts.glob("*"):
             f.unlink()
+    parts.mkdir(parents=True, exist_ok=True)
+    (parts / "settings.json").write_text(json.dumps(settings, indent=2))
     stats = generate(task, sources, config, args, parts, mesh=mesh)
     stats_path = out.with_suffix(".stats.json")
     if stats["kept"] < args.num:
