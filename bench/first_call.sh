@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The first device call of a session, detached so that later calls poll it: Table 1 for
 # Threading and Coffee (bench/table1.sh, 500 episodes) beside the 512-episode D2 scripted-demo
-# success of Three Piece Assembly, Nut Assembly and Coffee Preparation (issue 6). On an H100 Coffee's
-# pipeline waits for Threading's generation (their two generation peaks do not fit 80 GB
-# together); an H200 (139 GB) runs them side by side.
+# success of Three Piece Assembly, Nut Assembly and Coffee Preparation (issue 6). Coffee's
+# pipeline waits for Threading's generation on every card: side by side on an H200 both failed
+# to allocate (Threading's peak 54.2 GB, then 67.9 GB while it evaluated, beside Coffee's).
 #
 #   bash bench/first_call.sh SOURCE_DIR     # SOURCE_DIR holds threading_D0.hdf5, coffee_D0.hdf5
 #   DEMO_EPISODES=256 bash bench/first_call.sh SOURCE_DIR   # fewer demo episodes (default 512)
@@ -18,7 +18,6 @@ done
 card=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -n 1)
 echo "card: ${card:-none}"
 after=after=threading,
-[[ $card == *H200* ]] && after=
 mkdir -p runs
 setsid bash "$(dirname "$0")/table1.sh" runs/table1 500 \
   "threading:source=$src/threading_D0.hdf5" \
