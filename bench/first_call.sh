@@ -2,8 +2,8 @@
 # The first device call of a session, detached so that later calls poll it: Table 1 for
 # Threading and Coffee (bench/table1.sh, 500 episodes) beside the 512-episode D2 scripted-demo
 # success of Three Piece Assembly, Nut Assembly and Coffee Preparation (issue 6). Coffee's
-# pipeline waits for Threading's generation on every card: side by side on an H200 both failed
-# to allocate (Threading's peak 54.2 GB, then 67.9 GB while it evaluated, beside Coffee's).
+# pipeline runs after Threading's on every card: side by side on an H200 both failed to allocate
+# (Threading 54.2 GB, then 67.9 GB while it evaluated, Coffee 11.0 GB).
 #
 #   bash bench/first_call.sh SOURCE_DIR     # SOURCE_DIR holds threading_D0.hdf5, coffee_D0.hdf5
 #   DEMO_EPISODES=256 bash bench/first_call.sh SOURCE_DIR   # fewer demo episodes (default 512)

@@ -9,9 +9,9 @@
 # Each task's KEY=VALUE pairs are --set overrides for train.py (obs=state, bc_steps=5000 are
 # always set: privileged-state observations, the measured schedule); source=PATH passes
 # --source PATH (existing source demos instead of the scripted collection); after=TASK holds this
-# task back until TASK's generated dataset exists or TASK's job has ended (two generation batches'
-# peaks do not fit one 80 GB card together: Threading at 2304 and Coffee at 1536 both failed to
-# allocate, 2026-12-14). Runs land in runs/<task>;
+# task back until TASK's job has ended (two generation batches' peaks do not fit one 80 GB card
+# together, and on an H200 Coffee's generation beside Threading's evaluation failed to allocate
+# as well: Threading 54.2 then 67.9 GB, Coffee 11.0 GB). Runs land in runs/<task>;
 # a rerun skips the steps whose artifacts exist. LOG_DIR/summary.jsonl gets one line per task:
 # generation statistics, per-step wall times and the evaluation table.
 set -uo pipefail
@@ -44,8 +44,8 @@ for spec in "$@"; do
   fi
   (
     if [[ -n $after ]]; then
-      echo "[table1] $task waits for $after's generation"
-      until [[ -e runs/$after/generated.hdf5 ]] || grep -qs "^\[table1\] $after rc=" "$log/$after.log"; do
+      echo "[table1] $task waits for $after's job to end"
+      until grep -qs "^\[table1\] $after rc=" "$log/$after.log"; do
         sleep 5
       done
     fi
