@@ -28,11 +28,9 @@ pod behind the lid's plane when the machine is turned towards the robot).
 
 A handle grasp whose fingers closed on air is tried again from the mug hover (`script_step`).
 
-Scripted success on the CPU (8 episodes per seed, 800 steps; docs/benchmarks.md says what
-fails): D2 27 of 32 over seeds 1-4 (8, 8, 7, 4; 2026-12-18, with the lane and the retry; 24 of
-32 without the lane). The failures left: one mug never held (the hand drifts off the handle bar
-while the fingers close, on every try), three episodes that end in the mug and lid stages (one
-unstable), and one lid push unfinished at the 800-step horizon.
+On robosuite's physics (Euler, air, the mixed contacts; docs/benchmarks.md) the mug grasp
+fails: in the lift the handle slides out of the pads, or the pinch goes unstable, and no D0
+episode of a CPU sample of 8 succeeds. The demonstrator was tuned on the earlier physics.
 """
 
 import jax
