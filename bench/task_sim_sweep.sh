@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Task-scene simulation throughput on one GPU, the physics settings that could speed it up, and
-# the scripted-demo success those settings keep (the rule of DESIGN.md: a cheaper setting becomes
+# the scripted-demo success those settings keep (docs/architecture.md: a cheaper setting becomes
 # a default only once the demos keep their success rates).
 #
 #   bash bench/task_sim_sweep.sh OUT_DIR [BATCH] [EPISODES]

@@ -2,7 +2,7 @@
 
 import os
 
-# Must be set before JAX initialises its backends (see DESIGN.md "Performance and tests").
+# Must be set before JAX initialises its backends (rgen_jax/platform.py says why).
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
