@@ -189,6 +189,7 @@ def compose(
 # -- Yaw helpers for top-down grasps ---------------------------------------------------------
 
 Q7_LIMIT = 2.8973  # Panda joint 7 range (rad)
+PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down, m)
 
 
 def yaw_of(rot: jax.Array) -> jax.Array:

@@ -31,11 +31,10 @@ from rgen_jax.sim.env import Env, State
     PUSH,
     PRESS,
 ) = range(13)
-_PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down)
 _SEATED_DZ = 0.0071  # pod centre above the holder centre when the pod rests on the floor
-_HINGE = jnp.array([0.0, 0.0605, 0.106])  # lid hinge axis point, machine frame
-_LID_LENGTH = 0.088
-_LID_HALF_THICK = 0.0095
+HINGE = jnp.array([0.0, 0.0605, 0.106])  # lid hinge axis point, machine frame
+LID_LENGTH = 0.088
+LID_HALF_THICK = 0.0095
 # The open lid's lane (`pod_phases(lid_lane=True)`), machine frame: a hand carried at the holder's
 # height is clear of the open lid where its centre is in front of `_LANE_Y` (the lid's front face
 # at the hinge, 6.9 cm, + the hand's half thickness 1.6 cm + 1 cm) or beside `_LANE_X` (the lid's
@@ -59,10 +58,10 @@ def init_script(rng: jax.Array) -> scripted.ScriptState:
     return scripted.ScriptState(phase=zero, t=zero, pause=zero, params=params, rng=keys[6])
 
 
-def _lid_point(machine_pos, machine_rot, r, angle, n):
+def lid_point(machine_pos, machine_rot, r, angle, n):
     """World point at distance r from the hinge along the lid at `angle`, n off its top face."""
     c, s = jnp.cos(angle), jnp.sin(angle)
-    local = _HINGE + r * jnp.array([0.0, c, s]) + n * jnp.array([0.0, -s, c])
+    local = HINGE + r * jnp.array([0.0, c, s]) + n * jnp.array([0.0, -s, c])
     return machine_pos + machine_rot @ local
 
 
@@ -111,7 +110,7 @@ def pod_phases(
         cand_y,
     )
     rot_grasp = scripted.top_down_rotation(axis, prefer_x=eef_rot[:, 0])
-    grasp = pod + jnp.array([0.0, 0.0, p["grasp_dz"] - _PAD_ABOVE_SITE])
+    grasp = pod + jnp.array([0.0, 0.0, p["grasp_dz"] - scripted.PAD_ABOVE_SITE])
 
     # Carrying: turn the pads parallel to the lid hinge (the long hand then clears the open lid)
     # and servo the pod itself, wherever it sits in the hand, over the holder and down.
@@ -129,13 +128,13 @@ def pod_phases(
 
     # Lid: over its tip, down behind its top face, then push along its arc.
     rot_push = scripted.top_down_rotation(machine_rot[:, 0], prefer_x=eef_rot[:, 0])
-    clear = _LID_HALF_THICK + 0.035
-    over_pos = _lid_point(machine_pos, machine_rot, _LID_LENGTH + 0.035, hinge, 0.0)
+    clear = LID_HALF_THICK + 0.035
+    over_pos = lid_point(machine_pos, machine_rot, LID_LENGTH + 0.035, hinge, 0.0)
     over_pos = over_pos.at[2].set(jnp.maximum(over_pos[2], holder_top + 0.12))
-    behind_pos = _lid_point(machine_pos, machine_rot, p["push_r"], hinge, clear)
+    behind_pos = lid_point(machine_pos, machine_rot, p["push_r"], hinge, clear)
     lead = jnp.maximum(hinge - 0.35, -0.05)
-    push_pos = _lid_point(machine_pos, machine_rot, p["push_r"], lead, _LID_HALF_THICK + 0.004)
-    press_pos = _lid_point(machine_pos, machine_rot, p["push_r"], -0.03, _LID_HALF_THICK + 0.004)
+    push_pos = lid_point(machine_pos, machine_rot, p["push_r"], lead, LID_HALF_THICK + 0.004)
+    press_pos = lid_point(machine_pos, machine_rot, p["push_r"], -0.03, LID_HALF_THICK + 0.004)
     retreat_pos = jnp.array([eef_pos[0], eef_pos[1], holder_top + 0.12])
     opened = scripted.fingers_open(env, state, 0.025)  # pads clear of the pod
 

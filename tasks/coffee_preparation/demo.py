@@ -49,7 +49,7 @@ _HANDLE_GRIP_Z = 0.008  # grip site here puts the pads' centre 1.2 cm up the 4.6
 # Machine frame (tasks/coffee/scene.xml.in).
 _PLATE_TOP_Z = -0.1005
 _MUG_ON_PLATE_Y = 0.115  # mug axis on the plate (plate y 0.05 to 0.15, tower face at 0.05)
-_LID_BOTTOM_Z = 0.106 - coffee_demo._LID_HALF_THICK
+_LID_BOTTOM_Z = 0.106 - coffee_demo.LID_HALF_THICK
 _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
 _Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _carry_turn)
 # Joint 7 where the carry ends (see _carry_turn): the lid stage's level hand then turns it by about
@@ -334,26 +334,26 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     # towards the base: pointing straight in there (or along the edge from a side) folds the arm
     # onto the limits of joints 5-7, and the lift stalls or the drawer is out of reach after.
     a_in = -m_rot[:, 1]
-    lid_front = _machine_point(m_pos, m_rot, coffee_demo._HINGE[1] + p["lid_r"], 0.0)
+    lid_front = _machine_point(m_pos, m_rot, coffee_demo.HINGE[1] + p["lid_r"], 0.0)
     to_base = (_ROBOT_BASE - lid_front).at[2].set(0.0)
     turn = jnp.where(jnp.linalg.norm(to_base) < _LID_NEAR, _LID_TURN, 0.0)
     turn = jnp.where(jnp.cross(a_in, to_base)[2] >= 0, turn, -turn)
     a = scripted.rot_z(turn) @ a_in
     # Turned, the leading corner of the fingertips goes deeper under the lid than their middle:
     # the middle stays far enough out for the corner to stay within the 1.2 cm overhang.
-    depth = coffee_demo._LID_LENGTH - p["lid_r"]
+    depth = coffee_demo.LID_LENGTH - p["lid_r"]
     depth = jnp.where(
         turn == 0.0,
         depth,
         jnp.maximum(0.003, depth + 0.002 - _FINGER_HALF * jnp.abs(jnp.sin(turn))),
     )
-    r = coffee_demo._LID_LENGTH - depth
+    r = coffee_demo.LID_LENGTH - depth
     up = jnp.array([0.0, 0.0, 1.0])
     x = jnp.cross(up, a)
     x = x * jnp.where(jnp.dot(eef_rot[:, 0], x) < 0, -1.0, 1.0)
     rot_h = jnp.stack([x, jnp.cross(a, x), a], axis=1)
     tip_z = _LID_BOTTOM_Z - _FINGER_HALF - 0.0025
-    under = _machine_point(m_pos, m_rot, coffee_demo._HINGE[1] + r, tip_z)
+    under = _machine_point(m_pos, m_rot, coffee_demo.HINGE[1] + r, tip_z)
     # Near the base (turned), the nearer the level hand is to the base the more the arm opens: 9 cm
     # in front of the edge IK has joint 2 at 1.33 and joint 4 at -0.90, and the OSC, unfolding on
     # the way there, ran joint 2 into its limit and never reached in under the edge (D2 seed 4
@@ -362,9 +362,9 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     near = turn != 0.0
     out = under - jnp.where(near, 0.06, 0.11) * a + jnp.where(near, 0.08, 0.06) * up
     back = under - jnp.where(near, 0.045, 0.09) * a
-    below = -(coffee_demo._LID_HALF_THICK + _FINGER_HALF + 0.001)
+    below = -(coffee_demo.LID_HALF_THICK + _FINGER_HALF + 0.001)
     lead = jnp.minimum(hinge + 0.35, 2.3)
-    lift = coffee_demo._lid_point(m_pos, m_rot, r, lead, below)
+    lift = coffee_demo.lid_point(m_pos, m_rot, r, lead, below)
     away = under - 0.12 * a + 0.1 * up  # out in front, above the closed lid's height
     # The lift can end with the fingertips beyond the open lid's edge, over the tower (the lid is
     # flung to its stop and the hand follows); the way down to `away` then hooked the edge and
@@ -372,7 +372,7 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     # (the folded arm does not bring the hand forward there: aimed forward, it rose and went
     # farther back); skipped where the fingertips are in front of the hinge already.
     eef_m = m_rot.T @ (eef_pos - m_pos)
-    hinge_y, hinge_z = coffee_demo._HINGE[1], coffee_demo._HINGE[2]
+    hinge_y, hinge_z = coffee_demo.HINGE[1], coffee_demo.HINGE[2]
     over_edge = m_pos + m_rot @ eef_m.at[2].set(jnp.maximum(eef_m[2], hinge_z + _OVER_EDGE_Z))
     Ph = scripted.Phase
     return [
@@ -392,7 +392,7 @@ def _drawer_phases(task, env, state, p) -> list[scripted.Phase]:
     eef_pos, eef_rot = scripted.eef_pose(env, state)
     bar = link + rot_l @ _DRAWER_BAR
     rot_d = scripted.top_down_rotation(rot_l[:, 1], prefer_x=eef_rot[:, 0])
-    grasp = bar - jnp.array([0.0, 0.0, coffee_demo._PAD_ABOVE_SITE])
+    grasp = bar - jnp.array([0.0, 0.0, scripted.PAD_ABOVE_SITE])
     q = task.drawer_position(d)
     target = _DRAWER_TARGET - p["pull"]
     pull = eef_pos + rot_l[:, 1] * (target - q)  # opening is the link's -y

@@ -11,7 +11,6 @@ from rgen_jax.demos import scripted
 from rgen_jax.sim.env import Env, State
 
 HOVER, DESCEND, CLOSE, LIFT, ABOVE, PRE, INSERT, HOLD = range(8)
-_PAD_ABOVE_SITE = 0.0036  # the pads' centre sits this far above grip_site (gripper z down)
 _SHAFT_IN_BODY = jnp.array([0.0, -0.02, 0.0])  # shaft geom centre in the needle body frame
 _TIP_TO_CENTRE = 0.06  # shaft centre to tip (m)
 
@@ -43,7 +42,7 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
 
     # Grasp: top-down, pads closing across the shaft (needle x), centred on the shaft.
     grasp = needle_pos + needle_rot @ jnp.array([0.0, p["grasp_y"], 0.0])
-    grasp = grasp.at[2].add(-_PAD_ABOVE_SITE)
+    grasp = grasp.at[2].add(-scripted.PAD_ABOVE_SITE)
 
     # Insertion: tip along the ring axis, coming from the side the needle is on.
     axis = tripod_rot[:, 0].at[2].set(0.0)
