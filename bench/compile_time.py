@@ -23,7 +23,7 @@ import numpy as np
 
 import tasks
 from rgen_jax import geometry
-from rgen_jax.datagen import __main__ as datagen_cli
+from rgen_jax.datagen import run as datagen_run
 from rgen_jax.datagen import skill
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect
@@ -51,7 +51,7 @@ def _gen_program(task, batch, n_sources):
     if len(demos) < n_sources:
         raise SystemExit(f"error: only {len(demos)} of {n_sources} source demos succeeded")
     sources = src_lib.task_sources(task, demos, 0, skill_only=True)
-    fn = datagen_cli.make_batch_fn(task, sources, "skill", skill.SkillGenConfig())
+    fn = datagen_run.make_batch_fn(task, sources, "skill", skill.SkillGenConfig())
     return fn, (jax.random.split(jax.random.PRNGKey(1), batch),)
 
 

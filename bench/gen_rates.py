@@ -20,7 +20,6 @@ import pathlib
 import shutil
 import sys
 import time
-import types
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -32,7 +31,7 @@ import jax  # noqa: E402
 from _lock import timed_section  # noqa: E402
 from sim_throughput import _emit  # noqa: E402
 
-from rgen_jax.datagen import __main__ as gen  # noqa: E402
+from rgen_jax.datagen import run as gen  # noqa: E402
 
 
 def main(argv=None):
@@ -63,13 +62,13 @@ def main(argv=None):
     compile_s = time.perf_counter() - t0
     parts = pathlib.Path(args.work) / f"{args.task}_{args.mode}_{args.variant}.parts"
     shutil.rmtree(parts, ignore_errors=True)
-    loop_args = types.SimpleNamespace(
-        num=args.num or args.batch * args.batches + 1, max_attempts=args.batch * args.batches,
-        batch=args.batch, seed=args.seed, mode=args.mode,
-    )  # fmt: skip
     with timed_section(args.lock):
-        stats = gen.generate(task, sources, config, loop_args, parts, run_batch=compiled)
-    walls = [gen._read_part(f)[1]["batch_stats"]["wall_s"] for f in sorted(parts.glob("*.hdf5"))]
+        stats = gen.generate(
+            task, sources, config, parts, mode=args.mode,
+            num=args.num or args.batch * args.batches + 1, batch=args.batch, seed=args.seed,
+            max_attempts=args.batch * args.batches, run_batch=compiled,
+        )  # fmt: skip
+    walls = [gen.read_part(f)[1]["batch_stats"]["wall_s"] for f in sorted(parts.glob("*.hdf5"))]
     shutil.rmtree(parts, ignore_errors=True)
     kept_per_batch = stats["kept"] / len(walls)
     mean_wall = sum(walls) / len(walls)

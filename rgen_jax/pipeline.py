@@ -216,17 +216,16 @@ def step_generate(run: Run, devices: int | None = None, log=print) -> None:
     if run.generated.exists():
         log(f"[generate] {run.generated} exists, skipped")
         return
-    from rgen_jax.datagen import __main__ as gen  # noqa: PLC0415
+    from rgen_jax.datagen import run as gen  # noqa: PLC0415
 
-    argv = ["--task", cfg.task, "--source", str(run.source), "--num", str(cfg.num_generate),
-            "--variant", cfg.variant, "--mode", "skill", "--batch", str(cfg.gen_batch),
-            "--seed", str(cfg.seed), "--max-attempts", str(cfg.max_attempts),
-            "--out", str(run.generated)]  # fmt: skip
-    if devices is not None:
-        argv += ["--devices", str(devices)]
-    code = gen.main(argv)
-    if code != 0:
-        raise RuntimeError(f"skill-mode generation failed (exit {code}, see above)")
+    try:
+        gen.generate_dataset(
+            cfg.task, run.source, run.generated, num=cfg.num_generate, variant=cfg.variant,
+            mode="skill", batch=cfg.gen_batch, seed=cfg.seed, max_attempts=cfg.max_attempts,
+            devices=devices, log=log,
+        )  # fmt: skip
+    except (ValueError, FileExistsError, gen.GenerationIncomplete) as err:
+        raise RuntimeError(f"skill-mode generation failed: {err}") from err
 
 
 def net_config(cfg: PipelineConfig, task) -> nets.NetConfig:

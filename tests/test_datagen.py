@@ -1,6 +1,5 @@
 """Data generation: transform algebra, stage splits, source selection, source-demo replay."""
 
-import argparse
 import json
 import math
 import re
@@ -15,6 +14,7 @@ import tasks
 from rgen_jax import geometry
 from rgen_jax.datagen import __main__ as datagen_cli
 from rgen_jax.datagen import mimicgen
+from rgen_jax.datagen import run as datagen_run
 from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
 from rgen_jax.sim import EnvConfig
@@ -229,10 +229,7 @@ def test_generation_refuses_to_resume_batches_made_otherwise(threading_source, t
             "mimicgen", "--seed", "1", "--out", str(out)]  # fmt: skip
     assert datagen_cli.main(argv) == 2
     assert "no settings.json" in capsys.readouterr().err
-    made = argparse.Namespace(
-        task="threading", variant="D0", mode="mimicgen", selection=None, seed=0, source=path
-    )
-    settings = datagen_cli._settings(made)
+    settings = datagen_run.settings("threading", "D0", "mimicgen", None, 0, path)
     (parts / "settings.json").write_text(json.dumps(settings))
     assert datagen_cli.main(argv) == 2
     err = capsys.readouterr().err
