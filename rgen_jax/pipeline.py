@@ -204,11 +204,13 @@ def step_source(run: Run, source: str | None, log=print) -> None:
         return
     from rgen_jax.demos import collect  # noqa: PLC0415
 
-    argv = ["--task", cfg.task, "--num", str(cfg.n_source), "--variant", cfg.source_variant,
-            "--batch", str(min(16, max(cfg.n_source, 2))), "--seed", str(cfg.seed),
-            "--no-cameras", "--out", str(run.source)]  # fmt: skip
-    if collect.main(argv) != 0:
-        raise RuntimeError("source demo collection failed (see above)")
+    try:
+        collect.collect_dataset(
+            cfg.task, run.source, num=cfg.n_source, variant=cfg.source_variant,
+            batch=min(16, max(cfg.n_source, 2)), seed=cfg.seed, cameras=False, log=log,
+        )  # fmt: skip
+    except (ValueError, FileExistsError, collect.CollectionIncomplete) as err:
+        raise RuntimeError(f"source demo collection failed: {err}") from err
 
 
 def step_generate(run: Run, devices: int | None = None, log=print) -> None:

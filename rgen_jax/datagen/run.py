@@ -193,7 +193,7 @@ def generate(
 def prepare(task_name: str, variant: str, source: str, mode: str, selection: str | None, seed: int):
     """(task, source demos, per-stage sources, generation config) for one generation run;
     ValueError / hdf5.DatasetError when the source file does not fit the task."""
-    import tasks  # noqa: PLC0415 (the CLI is the composition root)
+    import tasks  # noqa: PLC0415 (by name: the task registry, imported where a name is resolved)
 
     task = tasks.make(task_name, variant)
     demos, src_args = hdf5.read_demos(source)

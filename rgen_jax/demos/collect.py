@@ -117,53 +117,40 @@ def collect(task, num: int, batch: int, seed: int, max_attempts: int, log=print)
     return demos, attempts, n_success, n_unstable
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--task", required=True)
-    p.add_argument("--variant", default="D0")
-    p.add_argument("--num", type=int, default=10, help="successful demos to write")
-    p.add_argument("--batch", type=int, default=16, help="episodes per jitted batch")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-attempts", type=int, default=1000)
-    p.add_argument("--out", required=True)
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument(
-        "--no-cameras",
-        action="store_true",
-        help="store no images (generation needs none; images can be rendered from the states)",
-    )
-    args = p.parse_args(argv)
-    platform.configure_cpu_flags()  # before the backend starts (read when it does)
-    # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
-    jax.config.update("jax_default_matmul_precision", "highest")
-    try:
-        if args.num < 1 or args.batch < 1:
-            raise ValueError("--num and --batch must be >= 1")
-        if os.path.exists(args.out) and not args.overwrite:
-            raise FileExistsError(f"{args.out} exists; pass --overwrite to replace it")
-        import tasks  # noqa: PLC0415 (the CLI is the composition root; rgen_jax never imports tasks)
+class CollectionIncomplete(RuntimeError):
+    """Fewer than `num` demos succeeded within `max_attempts`; nothing was written."""
 
-        task = tasks.make(args.task, args.variant)
-        # Keep whole episodes: a demo is cut at its first success here, not by the env.
-        config = dataclasses.replace(task.env_config, terminate_on_success=False)
-        if args.no_cameras:
-            config = dataclasses.replace(config, cameras=())
-        task.env_config = config
-        task.demonstrator()  # fail early if the task has none
-    except (ValueError, FileExistsError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+
+def collect_dataset(task_name: str, out: str | os.PathLike, *, num: int = 10,
+                    variant: str = "D0", batch: int = 16, seed: int = 0,
+                    max_attempts: int = 1000, cameras: bool = True, overwrite: bool = False,
+                    log=print) -> dict:  # fmt: skip
+    """Collect `num` successful scripted demos of task `task_name` at `variant` into `out`
+    (robomimic HDF5); returns {out, demos, attempts, success_rate, wall_s}.
+
+    Bad input raises ValueError or FileExistsError before any work; fewer successes than `num`
+    raise CollectionIncomplete. `cameras=False` stores no images (generation needs none; they
+    can be rendered from the states)."""
+    if num < 1 or batch < 1:
+        raise ValueError("--num and --batch must be >= 1")
+    if os.path.exists(out) and not overwrite:
+        raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+    import tasks  # noqa: PLC0415 (by name: the task registry, imported where a name is resolved)
+
+    task = tasks.make(task_name, variant)
+    # Keep whole episodes: a demo is cut at its first success here, not by the env.
+    config = dataclasses.replace(task.env_config, terminate_on_success=False)
+    if not cameras:
+        config = dataclasses.replace(config, cameras=())
+    task.env_config = config
+    task.demonstrator()  # fail early if the task has none
     t0 = time.perf_counter()
-    demos, attempts, n_success, n_unstable = collect(
-        task, args.num, args.batch, args.seed, args.max_attempts
-    )
+    demos, attempts, n_success, n_unstable = collect(task, num, batch, seed, max_attempts, log)
     wall = time.perf_counter() - t0
-    if len(demos) < args.num:
-        print(
-            f"error: only {len(demos)} of {args.num} demos succeeded in {attempts} attempts",
-            file=sys.stderr,
+    if len(demos) < num:
+        raise CollectionIncomplete(
+            f"only {len(demos)} of {num} demos succeeded in {attempts} attempts"
         )
-        return 1
     m = task.model
     env_args = {
         "task": task.name,
@@ -192,22 +179,51 @@ def main(argv=None) -> int:
             "attempts": attempts,
             "successes": n_success,
             "unstable": n_unstable,
-            "seed": args.seed,
+            "seed": seed,
             "wall_s": wall,
         },
     }
-    hdf5.write_demos(args.out, demos, env_args, overwrite=args.overwrite)
-    print(
-        json.dumps(
-            {
-                "out": args.out,
-                "demos": len(demos),
-                "attempts": attempts,
-                "success_rate": n_success / attempts,
-                "wall_s": round(wall, 1),
-            }
-        )
+    hdf5.write_demos(out, demos, env_args, overwrite=overwrite)
+    return {"out": str(out), "demos": len(demos), "attempts": attempts,
+            "success_rate": n_success / attempts, "wall_s": round(wall, 1)}  # fmt: skip
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m rgen_jax.demos.collect",
+        description=__doc__,
+        formatter_class=argparse.RawTextHelpFormatter,
     )
+    p.add_argument("--task", required=True)
+    p.add_argument("--variant", default="D0")
+    p.add_argument("--num", type=int, default=10, help="successful demos to write")
+    p.add_argument("--batch", type=int, default=16, help="episodes per jitted batch")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-attempts", type=int, default=1000)
+    p.add_argument("--out", required=True)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument(
+        "--no-cameras",
+        action="store_true",
+        help="store no images (generation needs none; images can be rendered from the states)",
+    )
+    args = p.parse_args(argv)
+    platform.configure_cpu_flags()  # before the backend starts (read when it does)
+    # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        summary = collect_dataset(
+            args.task, args.out, num=args.num, variant=args.variant, batch=args.batch,
+            seed=args.seed, max_attempts=args.max_attempts, cameras=not args.no_cameras,
+            overwrite=args.overwrite,
+        )  # fmt: skip
+    except (ValueError, FileExistsError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except CollectionIncomplete as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    print(json.dumps(summary))
     return 0
 
 
