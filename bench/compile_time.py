@@ -25,8 +25,8 @@ import tasks
 from rgen_jax import geometry
 from rgen_jax.datagen import run as datagen_run
 from rgen_jax.datagen import skill
-from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect
+from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.sim import EnvConfig
 

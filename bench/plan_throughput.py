@@ -21,8 +21,8 @@ from _lock import timed_section
 
 import tasks
 from rgen_jax.datagen import skill
-from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import hdf5
+from rgen_jax.demos import source as src_lib
 
 
 def main(argv=None):

@@ -24,8 +24,8 @@ import numpy as np
 from rgen_jax import checkpoint, evaluation, parallel
 from rgen_jax import hsp as hsp_lib
 from rgen_jax import networks as nets
-from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import hdf5
+from rgen_jax.demos import source as src_lib
 from rgen_jax.learn import bc
 
 STATE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")

@@ -42,7 +42,7 @@ class Stage:
       carried: an insert whose segment skill mode and the privileged teacher carry by the held
         object (the previous stage's reference object, in the hand): the held object follows
         the source's path relative to the reference object, whatever the grasp
-        (`datagen.source`). MimicGen mode ignores it.
+        (`demos.source`). MimicGen mode ignores it.
     """
 
     name: str

@@ -15,8 +15,8 @@ from rgen_jax import geometry
 from rgen_jax.datagen import __main__ as datagen_cli
 from rgen_jax.datagen import mimicgen
 from rgen_jax.datagen import run as datagen_run
-from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
+from rgen_jax.demos import source as src_lib
 from rgen_jax.sim import EnvConfig
 from rgen_jax.sim import controller as ctl
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from rgen_jax import geometry
-from rgen_jax.datagen import source as src_lib
+from rgen_jax.demos import source as src_lib
 from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.env import Env, State
 

@@ -19,8 +19,8 @@ import tqdm
 
 from rgen_jax import parallel
 from rgen_jax.datagen import mimicgen, skill
-from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect, hdf5
+from rgen_jax.demos import source as src_lib
 
 
 def read_part(path: pathlib.Path) -> tuple[list[dict], dict]:

@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 
 from rgen_jax import geometry
-from rgen_jax.datagen import source as src_lib
 from rgen_jax.demos import collect
+from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import ik as ik_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.planning import rrt as rrt_lib

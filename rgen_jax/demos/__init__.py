@@ -1,1 +1,2 @@
-"""Source demonstrations: scripted demonstrators, annotation, robomimic-format HDF5."""
+"""Source demonstrations: scripted demonstrators, collection and the per-step recorder,
+robomimic-format HDF5, and their stage segments and object-centric transform (`source`)."""
