@@ -8,14 +8,10 @@ per-stage success, mean steps, as markdown, CSV and JSON, plus a few rollout GIF
 import argparse
 import sys
 
-from rgen_jax import platform
+import jax
 
-platform.configure_cpu_flags()
-
-import jax  # noqa: E402
-
-from rgen_jax import hsp as hsp_lib  # noqa: E402
-from rgen_jax import parallel, pipeline  # noqa: E402
+from rgen_jax import hsp as hsp_lib
+from rgen_jax import parallel, pipeline
 
 
 def main(argv=None) -> int:

@@ -13,13 +13,9 @@ the run directory's layout. `--set key=value` overrides any setting of the prese
 import argparse
 import sys
 
-from rgen_jax import platform
+import jax
 
-platform.configure_cpu_flags()
-
-import jax  # noqa: E402
-
-from rgen_jax import parallel, pipeline  # noqa: E402
+from rgen_jax import parallel, pipeline
 
 
 def main(argv=None) -> int:

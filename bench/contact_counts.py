@@ -15,10 +15,6 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from rgen_jax import platform  # noqa: E402
-
-platform.configure_cpu_flags()
-
 import mujoco  # noqa: E402
 from mujoco import mjx  # noqa: E402
 

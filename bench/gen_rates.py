@@ -23,10 +23,6 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from rgen_jax import platform  # noqa: E402
-
-platform.configure_cpu_flags()
-
 import jax  # noqa: E402
 from _lock import timed_section  # noqa: E402
 from sim_throughput import _emit  # noqa: E402

@@ -10,10 +10,6 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from rgen_jax import platform  # noqa: E402
-
-platform.configure_cpu_flags()
-
 import imageio.v3 as iio  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -25,7 +25,6 @@ import sys
 
 import jax
 
-from rgen_jax import platform
 from rgen_jax.datagen import run as run_lib
 from rgen_jax.demos import hdf5
 
@@ -54,7 +53,6 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--no-resume", action="store_true", help="discard earlier parts and restart")
     args = p.parse_args(argv)
-    platform.configure_cpu_flags()  # before the backend starts (read when it does)
     jax.config.update("jax_default_matmul_precision", "highest")
     try:
         summary = run_lib.generate_dataset(

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rgen_jax import geometry, parallel, platform
+from rgen_jax import geometry, parallel
 from rgen_jax.demos import hdf5
 
 
@@ -208,7 +208,6 @@ def main(argv=None) -> int:
         help="store no images (generation needs none; images can be rendered from the states)",
     )
     args = p.parse_args(argv)
-    platform.configure_cpu_flags()  # before the backend starts (read when it does)
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
     try:
