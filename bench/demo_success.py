@@ -67,6 +67,7 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None
     t0 = time.perf_counter()
     compiled = fn.lower(keys).compile()
     compile_s = time.perf_counter() - t0
+    print(f"{task_name} {variant}: compiled in {compile_s:.1f} s; rolling out", flush=True)
     with timed_section(lock):
         t0 = time.perf_counter()
         hit, phase = jax.device_get(compiled(keys))
