@@ -10,8 +10,8 @@ import sys
 
 import jax
 
-from rgen_jax import hsp as hsp_lib
 from rgen_jax import parallel, pipeline
+from rgen_jax.policy import hsp as hsp_lib
 
 
 def main(argv=None) -> int:

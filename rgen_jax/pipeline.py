@@ -21,12 +21,12 @@ import time
 import jax
 import numpy as np
 
-from rgen_jax import checkpoint, evaluation, parallel
-from rgen_jax import hsp as hsp_lib
-from rgen_jax import networks as nets
+from rgen_jax import parallel
 from rgen_jax.demos import hdf5
 from rgen_jax.demos import source as src_lib
-from rgen_jax.learn import bc
+from rgen_jax.policy import bc, checkpoint, evaluation
+from rgen_jax.policy import hsp as hsp_lib
+from rgen_jax.policy import networks as nets
 
 STATE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
 IMAGE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")

@@ -10,10 +10,10 @@ from flax import nnx
 
 import tasks
 from rgen_jax import geometry
-from rgen_jax import hsp as hsp_lib
-from rgen_jax import networks as nets
 from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
+from rgen_jax.policy import hsp as hsp_lib
+from rgen_jax.policy import networks as nets
 from rgen_jax.sim.env import EnvConfig
 
 CFG = nets.NetConfig(cameras=(), lowdim=("robot0_eef_pos",), hidden=(8,))

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from rgen_jax import checkpoint, geometry
-from rgen_jax import networks as nets
-from rgen_jax.learn import bc
+from rgen_jax import geometry
+from rgen_jax.policy import bc, checkpoint
+from rgen_jax.policy import networks as nets
 
 STATE_CFG = nets.NetConfig(cameras=(), lowdim=("x",), hidden=(64, 64))
 

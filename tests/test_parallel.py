@@ -11,8 +11,8 @@ import textwrap
 
 import numpy as np
 
-from rgen_jax import evaluation
 from rgen_jax.datagen import __main__ as datagen_cli
+from rgen_jax.policy import evaluation
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -13,9 +13,10 @@ import pytest
 import evaluate
 import tasks
 import train
-from rgen_jax import checkpoint, pipeline
-from rgen_jax import networks as nets
+from rgen_jax import pipeline
 from rgen_jax.demos import hdf5
+from rgen_jax.policy import checkpoint
+from rgen_jax.policy import networks as nets
 
 # One generated demo keeps the CPU run short (threading skill mode succeeds in a few % to 25 % of
 # the attempts at D0 today; with this seed the first batch of four holds a success).

@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rgen_jax import hsp as hsp_lib
 from rgen_jax import parallel
+from rgen_jax.policy import hsp as hsp_lib
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

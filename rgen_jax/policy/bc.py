@@ -22,7 +22,7 @@ import numpy as np
 import optax
 from flax import nnx
 
-from rgen_jax import networks as nets
+from rgen_jax.policy import networks as nets
 
 
 @dataclasses.dataclass(frozen=True)

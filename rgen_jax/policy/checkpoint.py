@@ -14,7 +14,7 @@ import jax
 import orbax.checkpoint as ocp
 from flax import nnx
 
-from rgen_jax import networks as nets
+from rgen_jax.policy import networks as nets
 
 
 def _manager(path: pathlib.Path) -> ocp.CheckpointManager:

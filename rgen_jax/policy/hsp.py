@@ -29,9 +29,9 @@ import numpy as np
 from flax import nnx, struct
 
 from rgen_jax import geometry
-from rgen_jax import networks as nets
 from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
+from rgen_jax.policy import networks as nets
 from rgen_jax.sim import env as env_lib
 
 CONNECT, SKILL, DONE = 0, 1, 2

@@ -1,1 +1,0 @@
-"""Learning: behaviour cloning of the hybrid skill policy (more to come: RL fine-tuning)."""
