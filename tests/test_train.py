@@ -93,7 +93,8 @@ def test_generated_skill_data_starts_each_skill_at_its_initiation_pose(smoke_run
     demo = demos[0]
     info = demo["skill_info"]
     eef = np.asarray(demo["datagen_info"]["eef_pose"])
-    connect, settle = args["generation"]["connect_steps"], args["generation"]["settle_steps"]
+    gen = args["generation"]
+    connect, settle = gen["planner"]["steps"], gen["settle_steps"]
     for k in range(2):
         # Every stage is its connect segment (phase 0: the path, then `settle` steps), then the
         # skill (1), then holding (2).

@@ -123,7 +123,7 @@ def generate(
         fails = {k: np.zeros_like(hits) for k in fail_hits}
         if extra:
             ik, rrt = np.asarray(extra["ik_ok"]), np.asarray(extra["rrt_ok"])
-            long = np.asarray(extra["steps_needed"]) > config.connect_steps
+            long = np.asarray(extra["steps_needed"]) > config.planner.steps
             ends = np.asarray(extra["ends_ok"])
             fails = {"ik": (~ik).sum(0), "rrt": (ik & ~rrt).sum(0),
                      "rrt_end": (ik & ~rrt & ~ends).sum(0),

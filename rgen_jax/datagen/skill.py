@@ -8,9 +8,9 @@ Per stage k (one environment; batch with vmap):
      closed, the previous stage's object, carried rigidly) against the scene;
   4. follow the path through the joint-position mode (the env's mixed mode, so connect and skill
      steps share one scan and one compiled step) until `settle_steps` after its last target, as
-     the hybrid policy does (`hsp.HSPConfig.settle_steps`), at most `connect_steps`;
+     the hybrid policy does (`hsp.HSPConfig.settle_steps`), at most `planner.steps`;
   5. replay the skill segment open loop (OSC targets + action noise, the gripper copied), then
-     hold its final target until the stage's `connect_steps + longest segment` steps are used.
+     hold its final target until the stage's `planner.steps + longest segment` steps are used.
 The stages are one `lax.scan` (its body compiles once however many stages a task has). Every
 step is recorded (`collect.record_step`) with its phase (0 connect, 1 skill, 2 holding) and stage.
 Failures (IK, plan) are counted per stage and the episode is still run: the success filter
@@ -26,9 +26,7 @@ import jax.numpy as jnp
 from rgen_jax import geometry
 from rgen_jax.demos import collect
 from rgen_jax.demos import source as src_lib
-from rgen_jax.planning import ik as ik_lib
 from rgen_jax.planning import planner as planner_lib
-from rgen_jax.planning import rrt as rrt_lib
 from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.env import MIXED, mixed_action
 
@@ -41,26 +39,19 @@ class SkillGenConfig:
     nearest_k: the k of "nearest".
     per_stage_selection: a new source per stage; False (MimicGen's configs) keeps the first
       stage's source for the whole episode.
-    connect_steps: most control steps of a connect segment.
     settle_steps: control steps the connect waits after its last joint target before the skill
       starts. Waiting longer is harmful: a held needle slips out of a stationary grasp within
-      15-25 steps (seen on the CPU), so the skill must follow the arrival.
-    joint_step: largest joint change per control step along the path (rad; 0.08 = 1.6 rad/s).
-    margin: planner clearance to obstacles (m).
-    ik: IK settings.
-    rrt: RRT-connect settings.
+      15-25 steps, so the skill must follow the arrival.
+    planner: the connect planner (IK, RRT-connect, time parameterisation); `planner.steps` is
+      the most control steps of a connect segment.
     """
 
     action_noise: float = 0.05
     selection: str = "random"
     nearest_k: int = 3
     per_stage_selection: bool = False
-    connect_steps: int = 60
     settle_steps: int = 5
-    joint_step: float = 0.08
-    margin: float = 0.005
-    ik: ik_lib.IKConfig = ik_lib.IKConfig()
-    rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
+    planner: planner_lib.PlannerConfig = planner_lib.PlannerConfig()
 
 
 class SkillGen:
@@ -82,25 +73,17 @@ class SkillGen:
             )
         m = task.model
         self.ref_bodies = [m.body(s.reference_object).id for s in self.stages]
-        self.planner = planner_lib.Planner(
-            m,
-            planner_lib.PlannerConfig(
-                steps=config.connect_steps,
-                joint_step=config.joint_step,
-                margin=config.margin,
-                ik=config.ik,
-                rrt=config.rrt,
-            ),
-        )
+        self.planner = planner_lib.Planner(m, config.planner)
+        self.connect_steps = config.planner.steps
         self.skill_steps = int(sources.length.max())  # every stage's skill scan is this long
-        self.n_steps = len(self.stages) * (config.connect_steps + self.skill_steps)
+        self.n_steps = len(self.stages) * (self.connect_steps + self.skill_steps)
 
     def plan_stage(self, rng: jax.Array, state, k: jax.Array, grip: jax.Array, keep=None):
         """Source selection, IK and RRT-connect for stage `k` from `state` (one env); `keep`
         (() int32, >= 0) is a source to use instead of selecting one.
 
         Returns the transformed skill segment (L, 4, 4), the source index, the initiation pose
-        (4, 4), per-control-step joint targets (connect_steps, 7), plan_ok (IK, RRT and time
+        (4, 4), per-control-step joint targets (planner.steps, 7), plan_ok (IK, RRT and time
         budget all fine) and diagnostics (ik_ok, rrt_ok, steps_needed, start_free, goal_free,
         ends_ok, retreated).
         """
@@ -134,7 +117,7 @@ class SkillGen:
         2 holding after the skill segment ran out), stage (T,), and per stage (K,) `plan`:
         init_pose (K, 4, 4), plan_ok (IK, RRT and time budget all fine), ik_ok, rrt_ok,
         steps_needed, start_free, goal_free, ends_ok, retreated;
-        T = K * (connect_steps + longest skill segment).
+        T = K * (planner.steps + longest skill segment).
         """
         cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot
         site = robot.eef_site
@@ -155,7 +138,7 @@ class SkillGen:
             )
 
             length = src.length[s, k]
-            n_connect = cfg.connect_steps
+            n_connect = self.connect_steps
             # The skill starts once the arm has settled at the path's end (or the budget is up).
             n_start = jnp.minimum(diag["steps_needed"] + cfg.settle_steps, n_connect)
 
@@ -196,7 +179,7 @@ class SkillGen:
         records, success, unstable, phase = jax.tree.map(
             lambda x: x.reshape((-1,) + x.shape[2:]), out
         )
-        per_stage = self.config.connect_steps + self.skill_steps
+        per_stage = self.connect_steps + self.skill_steps
         stage = jnp.repeat(k_all, per_stage)
         plan = {"init_pose": init_pose, "plan_ok": plan_ok, **diag}
         return records, success, unstable, phase, stage, plan
