@@ -156,10 +156,10 @@ def test_scripted_demo_assembles_in_stage_order():
     """Two D2 episodes of the scripted demonstrator (the rate is measured on the GPU,
     bench/demo_success.py), with no blow-up. In the first (D2 seed 11, episode 7) each stage's
     signal rises in order (piece_1 grasped, then inserted, piece_2 grasped, then the task
-    succeeds) and piece_1 stays within 15 degrees of level in the pads: held 2.5 cm below the
-    ridge's top it swung 50 degrees and the assembly failed. In the second (seed 11, episode 5)
-    piece_2 stands between the hand's start and piece_1: the hand goes to piece_1 over it, so
-    piece_2 stands untouched until it is grasped (the straight way down knocked it over)."""
+    succeeds) and piece_1 stays within 15 degrees of level in the pads (a piece that swings
+    further does not seat). In the second (seed 11, episode 5) piece_2 stands between the hand's
+    start and piece_1: the hand goes to piece_1 over it, so piece_2 stands untouched until it is
+    grasped (a straight way down would knock it over)."""
     task = tasks.make(
         "three_piece_assembly", "D2", env_config=EnvConfig(cameras=(), terminate_on_success=False)
     )
