@@ -112,6 +112,24 @@ def test_termination_head_learns_an_imbalanced_threshold():
     assert last["val_recall"] > 0.9, last
 
 
+def test_termination_metrics_without_positive_validation_labels_are_left_out():
+    """A validation set without a positive label (a stage whose held-out demo never reached
+    its termination) reports accuracy and specificity, and no recall rather than NaN."""
+    rng = np.random.default_rng(5)
+    n = 200
+    x = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+    samples = {"obs": {"x": x}, "label": x[:, 0] > 0.5, "demo": _demo_ids(n)}
+    train, val = bc.split_by_demo(samples, 0.2, rng)
+    keep = ~val["label"]
+    val = jax.tree.map(lambda a: a[keep], val)
+    model = bc.make_model(nets.TERM, STATE_CFG, train, seed=0)
+    config = bc.BCConfig(steps=20, batch_size=32, lr=3e-3, log_every=10)
+    _, history = bc.train(model, bc.make_loss(nets.TERM, STATE_CFG), train, val, config)
+    for row in history:
+        assert "val_recall" not in row and "val_specificity" in row, row
+        assert all(np.isfinite(v) for v in row.values()), row
+
+
 def test_image_encoder_learns_where_a_bright_square_is():
     """A tiny image problem through the conv encoder with random-shift augmentation."""
     rng = np.random.default_rng(4)

@@ -244,7 +244,9 @@ def train(
         if val is not None:
             val_loss, metrics = evaluate(params, val)
             row["val_loss"] = float(val_loss)
-            row.update({f"val_{k}": float(v) for k, v in metrics.items()})
+            # A metric with no samples in the validation set (recall without a positive label)
+            # is left out rather than reported as NaN.
+            row.update({f"val_{k}": float(v) for k, v in metrics.items() if np.isfinite(v)})
         history.append(row)
         if log is not None:
             log(json.dumps(row))
