@@ -30,7 +30,8 @@ A handle grasp whose fingers closed on air is tried again from the mug hover (`s
 
 On robosuite's physics (Euler, air, the mixed contacts; docs/benchmarks.md) the mug grasp
 fails: in the lift the handle slides out of the pads, or the pinch goes unstable, and no D0
-episode of a CPU sample of 8 succeeds. The demonstrator was tuned on the earlier physics.
+episode of a CPU sample of 8 succeeds; its settings come from the earlier physics (implicitfast,
+no air).
 """
 
 import jax
@@ -53,7 +54,7 @@ _LID_BOTTOM_Z = 0.106 - coffee_demo.LID_HALF_THICK
 _FINGER_HALF = 0.01  # closed fingertips, half their extent across the pads' axis
 _Q7_PLACED = -0.4  # joint 7 when the mug is let go (see _carry_turn)
 # Joint 7 where the carry ends (see _carry_turn): the lid stage's level hand then turns it by about
-# +1.66 rad (CPU traces: let go at 1.43 and 1.66 it ran into its limit, at -1.01 it did not).
+# +1.66 rad (from a carry ending at 1.43 or 1.66 it runs into its limit, from -1.01 it does not).
 _Q7_CARRIED = (-2.4, 0.9)
 _Q7_GRASP = 2.8  # joint 7 at a handle grasp stays within this (the hover stalled at 2.90)
 _ROBOT_BASE = jnp.array([-0.56, 0.0, 0.912])  # tasks/common/panda.xml link0
@@ -61,9 +62,9 @@ _MUG_TOP = 0.0418  # mug frame (make_scene.MUG_Z)
 # Where the mug's handle is farther than _REACH_DOWN from the base (about 10 % of D2 resets: mug x
 # up to 0.2875 plus the handle's 6.3 cm; D0's farthest handle, 0.81 m, is still grasped), the hand
 # first pinches the cup's near wall from above, slides the mug towards the base until the handle
-# is within _DRAGGED, and lets go. Closed fingers dragging from inside the cup tipped it over (the
-# pull acts at the rim), and a pinch with the hand tilted out (which reaches 6 cm farther) lifted
-# and tilted the mug about the pinch (CPU traces, D2 key 11).
+# is within _DRAGGED, and lets go. Closed fingers dragging from inside the cup tip it over (the
+# pull acts at the rim), and a pinch with the hand tilted out (which reaches 6 cm farther) lifts
+# and tilts the mug about the pinch.
 _REACH_DOWN = 0.815  # D0 never passes it (its farthest handle: 0.811 m)
 _DRAGGED = 0.74
 _WALL_R = 0.0325  # the wall's middle, from the cup's axis (make_scene: 3.5 cm out, 5 mm thick)
@@ -71,7 +72,8 @@ _RIM_GRIP_DEPTH = 0.012  # grip site under the rim
 _OVER_CUP = 0.05  # grip site within this of the cup's axis: over the cup (its wall ends at 3.5 cm)
 # Where the lid is within _LID_NEAR (horizontal) of the base, the lifting hand turns this far from
 # the lid's inward normal towards the base (see _lid_phases). Over 8 D2 resets on the CPU (7 of
-# them near): 30 deg 3/8, 45 deg 6/8, 60 deg 6/8; straight in, or from a side when near, 3/8.
+# them near, earlier physics): 30 deg 3/8, 45 deg 6/8, 60 deg 6/8; straight in, or from a side
+# when near, 3/8.
 _LID_TURN = jnp.pi / 4
 _LID_NEAR = 0.42  # m; D0's lid is 0.50 away, where a turned hand cannot reach the drawer after
 # Over the open lid's edge, above its hinge: the lid is 8.8 cm long and stops at 120 degrees
@@ -82,8 +84,8 @@ _VIA = jnp.array([-0.05, -0.05, 1.05])  # grip site, between the machine and the
 _DRAWER_BAR = jnp.array([0.0, -0.22, 0.04])
 # Slide position to pull to: just past stage 3's -0.19, so the hand lets go within a few steps
 # of the stage's signal. Generation starts the pod's segment 5-10 steps after that signal, in
-# the frame of the pod, which rides in the drawer: a pull still going on then (this pulled to
-# -0.23..-0.25 before) moved the pod under its own segment and every generated pod grasp missed.
+# the frame of the pod, which rides in the drawer: a pull still going on then (a pull to
+# -0.23..-0.25) moves the pod under its own segment and every generated pod grasp misses.
 _DRAWER_TARGET = -0.2
 # In the drawer the pads close along the world x: along y the hand would meet the cabinet's top.
 _POD_PADS = jnp.array([1.0, 0.0, 0.0])
@@ -184,10 +186,10 @@ def _rim_phases(task, env, state, p) -> list[scripted.Phase]:
 def _mug_choice(task, env, state) -> dict[str, jax.Array]:
     """Which of the two handle grasps (pads across the bar, 180 degrees apart) to take, and whether
     the mug must first be turned on the table; latched into `ScriptState.params` when the mug
-    phases start (see `script_step`), since re-evaluated each step the choice flipped mid-turn.
+    phases start (see `script_step`), since re-evaluated each step the choice can flip mid-turn.
 
     A grasp leaves joint 7 (-1 rad per rad of hand yaw) within _Q7_GRASP (at its limit the hover
-    stalled, D2 seed 1 episode 4), and of those the one whose carrying turn ends joint 7 nearest
+    stalls), and of those the one whose carrying turn ends joint 7 nearest
     _Q7_PLACED is taken. The final hand yaw is fixed by the machine up to the grasp's 180 degrees,
     so where the handle points at the robot's base one grasp ends the carry with joint 7 out of
     range and the other is out of range at the grasp itself. Then (`mug_turn`) the grasp in range
@@ -356,9 +358,8 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     under = _machine_point(m_pos, m_rot, coffee_demo.HINGE[1] + r, tip_z)
     # Near the base (turned), the nearer the level hand is to the base the more the arm opens: 9 cm
     # in front of the edge IK has joint 2 at 1.33 and joint 4 at -0.90, and the OSC, unfolding on
-    # the way there, ran joint 2 into its limit and never reached in under the edge (D2 seed 4
-    # episode 4). 4.5 cm in front IK keeps joint 4 near -1.3, close to the pose under the edge
-    # (-1.54).
+    # the way there, can run joint 2 into its limit and never reach in under the edge. 4.5 cm in
+    # front IK keeps joint 4 near -1.3, close to the pose under the edge (-1.54).
     near = turn != 0.0
     out = under - jnp.where(near, 0.06, 0.11) * a + jnp.where(near, 0.08, 0.06) * up
     back = under - jnp.where(near, 0.045, 0.09) * a
@@ -367,10 +368,10 @@ def _lid_phases(task, env, state, p) -> list[scripted.Phase]:
     lift = coffee_demo.lid_point(m_pos, m_rot, r, lead, below)
     away = under - 0.12 * a + 0.1 * up  # out in front, above the closed lid's height
     # The lift can end with the fingertips beyond the open lid's edge, over the tower (the lid is
-    # flung to its stop and the hand follows); the way down to `away` then hooked the edge and
-    # slammed the lid shut (D2, seed 1 episode 2). So first straight up, well above the edge
-    # (the folded arm does not bring the hand forward there: aimed forward, it rose and went
-    # farther back); skipped where the fingertips are in front of the hinge already.
+    # flung to its stop and the hand follows); the way down to `away` would then hook the edge
+    # and slam the lid shut. So first straight up, well above the edge (the folded arm does not
+    # bring the hand forward there: aimed forward, it rises and goes farther back); skipped where
+    # the fingertips are in front of the hinge already.
     eef_m = m_rot.T @ (eef_pos - m_pos)
     hinge_y, hinge_z = coffee_demo.HINGE[1], coffee_demo.HINGE[2]
     over_edge = m_pos + m_rot @ eef_m.at[2].set(jnp.maximum(eef_m[2], hinge_z + _OVER_EDGE_Z))
@@ -440,8 +441,8 @@ def script_step(task, env: Env, script: scripted.ScriptState, state: State):
     # A handle grasp that closed on air is tried again from the hover (the grasp re-chosen there
     # for the mug as it now stands), rather than carrying nothing through the other stages. After
     # the hover's turn of the hand (up to 2.5 rad about the vertical) the arm can go on turning
-    # in the OSC's nullspace: the hand drifted 1.1-1.4 cm off the 7 mm bar while the fingers
-    # closed (D2 seed 3 episode 7, seed 4 episode 1). The second try starts with the hand turned.
+    # in the OSC's nullspace and drift the hand 1.1-1.4 cm off the 7 mm bar while the fingers
+    # close. The second try starts with the hand turned.
     fingers = jnp.max(jnp.abs(state.data.qpos[env.robot.finger_qpos]))
     missed = (script.phase == _LIFT) & (fingers < _MISSED)
     script = script.replace(
