@@ -19,9 +19,9 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def _run_two_devices(code: str) -> str:
     env = dict(os.environ)
-    env["XLA_FLAGS"] = (
-        "--xla_cpu_use_fusion_emitters=false --xla_force_host_platform_device_count=2"
-    )
+    # The session's flags (tests/conftest.py) and two host devices.
+    flags = os.environ.get("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+    env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2"
     env["JAX_PLATFORMS"] = "cpu"
     env["PYTHONPATH"] = _ROOT + os.pathsep + env.get("PYTHONPATH", "")
     out = subprocess.run(
