@@ -169,27 +169,27 @@ def test_stages_horizon_and_registry(task):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="the scripted demonstrator fails on robosuite's physics (Euler, air, the mixed mug "
-    "contacts): 0 of 8 D0 episodes (CPU), the handle slipping out of the pads in the lift or "
-    "the pinch blowing up; README, deviations from robosuite",
+    reason="the scripted demonstrator's mug grasp fails on robosuite's physics (Euler, air, the "
+    "mixed mug contacts): the handle slips out of the pads in the lift (0 of 8 D0 episodes on "
+    "the CPU); README, deviations from robosuite",
 )
-def test_scripted_demo_does_the_five_stages_in_order():
-    """One D0 episode of the scripted demonstrator: the mug grasped, then on the drip plate with
-    the lid open, the drawer open, the pod grasped, then success, within 700 of the 800 steps."""
+def test_scripted_demo_grasps_and_carries_the_mug():
+    """One D0 episode of the scripted demonstrator's first stage: the mug, grasped by its handle,
+    is carried at least 3 cm above the table for 40 consecutive steps (2 s) within 300 steps. The
+    carry to the machine takes longer than that; a grasp that slips lifts it for a few steps at
+    a time."""
     task = tasks.make("coffee_preparation", "D0",
                       env_config=EnvConfig(cameras=(), terminate_on_success=False))  # fmt: skip
+    mug = task.free_joint_qpos("mug")
 
-    def stage_signals(task, state):
-        d = state.data
-        return jnp.stack([task.mug_grasped(d), task.mug_placed_lid_open(d), task.drawer_open(d),
-                          task.pod_grasped(d), task.success(d)])  # fmt: skip
+    def lift(task, state):
+        return state.data.qpos[mug + 2] - (prep.TABLE_Z - prep.MUG_BOTTOM)
 
-    keys = jax.random.PRNGKey(1)[None]
-    signals, unstable = scripted_signals(task, stage_signals, keys, length=700)
-    flags = signals[0]
-    assert flags.any(axis=0).all(), f"stages never reached: {np.flatnonzero(~flags.any(axis=0))}"
-    first = flags.argmax(axis=0)
-    assert np.all(np.diff(first) > 0), f"stages out of order: first steps {first}"
+    heights, unstable = scripted_signals(task, lift, jax.random.PRNGKey(1)[None], length=300)
+    up = np.concatenate([[0], (heights[0] > 0.03).astype(int), [0]])
+    edges = np.flatnonzero(np.diff(up))
+    longest = int(np.max(edges[1::2] - edges[::2])) if len(edges) else 0
+    assert longest >= 40, f"the mug was held up for at most {longest} consecutive steps"
     assert not unstable.any()
 
 
