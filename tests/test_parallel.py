@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import numpy as np
 
 from rgen_jax.datagen import __main__ as datagen_cli
@@ -23,6 +24,10 @@ def _run_two_devices(code: str) -> str:
     flags = os.environ.get("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
     env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2"
     env["JAX_PLATFORMS"] = "cpu"
+    # The session's persistent compilation cache (tests/conftest.py), so a warm run reuses it.
+    env["JAX_COMPILATION_CACHE_DIR"] = str(jax.config.jax_compilation_cache_dir)
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    env["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
     env["PYTHONPATH"] = _ROOT + os.pathsep + env.get("PYTHONPATH", "")
     out = subprocess.run(
         [sys.executable, "-c", textwrap.dedent(code)],
