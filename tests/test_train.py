@@ -18,8 +18,8 @@ from rgen_jax.demos import hdf5
 from rgen_jax.policy import checkpoint
 from rgen_jax.policy import networks as nets
 
-# One generated demo keeps the CPU run short (threading skill mode succeeds in a few % to 25 % of
-# the attempts at D0 today; with this seed the first batch of four holds a success).
+# One generated demo keeps the CPU run short: generation stops after its first batch of four
+# attempts, which at D0 with this seed all succeed.
 SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1"]
 
 
