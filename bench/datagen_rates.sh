@@ -5,7 +5,7 @@
 #
 #   bash bench/datagen_rates.sh SRC_DIR OUT_DIR [BATCH] [BATCHES]
 #
-# SRC_DIR holds <task>_D0.hdf5 (python -m rgen_jax.demos.collect --no-cameras ...). Appends one
+# SRC_DIR holds <task>_D0.hdf5 (python -m rgen_jax.demos --no-cameras ...). Appends one
 # JSON line per (task, mode) to OUT_DIR/results.jsonl; logs in OUT_DIR/gen_<task>_<mode>.log.
 set -uo pipefail
 src=${1:?usage: datagen_rates.sh SRC_DIR OUT_DIR [BATCH] [BATCHES]}

@@ -25,7 +25,7 @@ timed() {  # name, command...: runs it, appends {"bench": "wall", name, seconds,
     "$task" "$name" "$(python3 -c "import sys; print(float(sys.argv[2]) - float(sys.argv[1]))" "$t0" "$EPOCHREALTIME")" "$rc" | tee -a "$out/bench.jsonl"
   return $rc
 }
-timed collect python3 -m rgen_jax.demos.collect --task "$task" --num 10 --variant D0 --batch 16 \
+timed collect python3 -m rgen_jax.demos --task "$task" --num 10 --variant D0 --batch 16 \
   --out "$src" --overwrite || exit 1
 timed plan python3 bench/plan_throughput.py --task "$task" --source "$src" --variant D2 \
   --batch 1024 --out "$out/bench.jsonl"

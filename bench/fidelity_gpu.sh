@@ -26,7 +26,7 @@ if [[ ${GEN:-0} == 1 ]]; then
   for t in threading coffee; do
     # One deadline for the collection and the generation together.
     timeout "${STEP_TIMEOUT:-560}" bash -c "
-      python3 -m rgen_jax.demos.collect --task $t --variant D0 --num 10 --batch 32 \
+      python3 -m rgen_jax.demos --task $t --variant D0 --num 10 --batch 32 \
         --out $work/src_$t.hdf5 >$out/collect_$t.log 2>&1 &&
       python3 bench/gen_rates.py --task $t --mode mimicgen --source $work/src_$t.hdf5 \
         --batch 512 --work $work/gen_$t --lock $out/gpu.lock --out $out/results.jsonl \

@@ -20,7 +20,7 @@ for task in "$@"; do
     timeout "$limit" python3 bench/demo_success.py --task "$task" --variant D2 \
       --episodes "$episodes" --out "$out/results.jsonl" &
     src="$out/${task}_D0.hdf5"
-    timeout "$limit" python3 -m rgen_jax.demos.collect --task "$task" --num 10 --variant D0 \
+    timeout "$limit" python3 -m rgen_jax.demos --task "$task" --num 10 --variant D0 \
       --batch 32 --no-cameras --overwrite --out "$src" &&
       for mode in skill mimicgen; do
         timeout "$limit" python3 bench/gen_rates.py --task "$task" --mode "$mode" --source "$src" \

@@ -44,10 +44,17 @@ class PipelineConfig:
       1000 Threading demos and fits an 80 GB H100; a task-scene step is latency-bound below
       about 4096 environments, so larger batches cost little more time per batch).
     max_attempts: generation gives up after this many attempts.
+    action_noise: std of the noise generation adds to the normalised arm actions of each skill
+      replay (MimicGen: 0.05). The recorded actions carry it, so with a handful of demos the
+      skill models learn the noise instead of the motion.
     obs: "image" (84x84 cameras + proprioception, the paper) or "state" (privileged object
       state + proprioception; fast, for CPUs).
     hidden: trunk MLP widths of every model.
     bc_steps, bc_batch, bc_lr: behaviour-cloning schedule of every model.
+    bc_obs_noise: Gaussian noise on the low-dimensional inputs while training, in units of each
+      input's standard deviation (`bc.BCConfig.obs_noise`); 0 for none.
+    bc_val_fraction: share of the generated demos held out for validation metrics (0: none,
+      every demo trains).
     variants: HSP variants evaluated.
     eval_episodes, eval_seeds: evaluation size (episodes per variant and seed).
     eval_batch: environments per jitted evaluation batch, pooled over variants and seeds.
@@ -64,11 +71,14 @@ class PipelineConfig:
     num_generate: int = 1000
     gen_batch: int = 2304
     max_attempts: int = 200_000
+    action_noise: float = 0.05
     obs: str = "image"
     hidden: tuple[int, ...] = (512, 512)
     bc_steps: int = 20_000
     bc_batch: int = 256
     bc_lr: float = 1e-4
+    bc_obs_noise: float = 0.0
+    bc_val_fraction: float = 0.1
     variants: tuple[str, ...] = ("hsp_priv", "hsp", "hsp_replan")
     eval_episodes: int = 500
     eval_seeds: tuple[int, ...] = (0, 1, 2)
@@ -84,14 +94,19 @@ PRESETS = {
     "smoke": dict(
         n_source=2,
         variant="D0",
-        num_generate=2,
+        # One batch of four attempts (at D0 they all succeed).
+        num_generate=4,
         gen_batch=4,
         max_attempts=64,
         obs="state",
         hidden=(64, 64),
-        bc_steps=300,
+        bc_steps=2000,
         bc_batch=64,
         bc_lr=1e-3,
+        # Four demos: every one trains, and input noise keeps the skill models from memorising
+        # the generation's action noise, which is larger than the motion of the slow phases.
+        bc_obs_noise=0.5,
+        bc_val_fraction=0.0,
         # One episode per variant: on a CPU a planner call costs seconds, and HSP + Replan with a
         # model trained this briefly replans often (two episodes each took over 20 minutes).
         eval_episodes=1,
@@ -136,6 +151,12 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
+    if not cfg.action_noise >= 0:
+        raise ValueError(f"action_noise must be >= 0, got {cfg.action_noise}")
+    if not cfg.bc_obs_noise >= 0:
+        raise ValueError(f"bc_obs_noise must be >= 0, got {cfg.bc_obs_noise}")
+    if not 0 <= cfg.bc_val_fraction < 1:
+        raise ValueError(f"bc_val_fraction must be in [0, 1), got {cfg.bc_val_fraction}")
     if not cfg.bc_lr > 0:
         raise ValueError(f"bc_lr must be > 0, got {cfg.bc_lr}")
     if not cfg.hidden or min(cfg.hidden) < 1:
@@ -162,7 +183,8 @@ class Run:
         path = self.root / "config.json"
         mine = dataclasses.asdict(self.cfg)
         if path.exists():
-            theirs = json.loads(path.read_text())
+            # A setting the stored config lacks (added since) counts as its default.
+            theirs = {**dataclasses.asdict(PipelineConfig()), **json.loads(path.read_text())}
             diff = sorted(k for k in mine if json.dumps(mine[k]) != json.dumps(theirs.get(k)))
             if diff:
                 raise ValueError(
@@ -224,7 +246,7 @@ def step_generate(run: Run, devices: int | None = None, log=print) -> None:
         gen.generate_dataset(
             cfg.task, run.source, run.generated, num=cfg.num_generate, variant=cfg.variant,
             mode="skill", batch=cfg.gen_batch, seed=cfg.seed, max_attempts=cfg.max_attempts,
-            devices=devices, log=log,
+            action_noise=cfg.action_noise, devices=devices, log=log,
         )  # fmt: skip
     except (ValueError, FileExistsError, gen.GenerationIncomplete) as err:
         raise RuntimeError(f"skill-mode generation failed: {err}") from err
@@ -269,7 +291,8 @@ def step_train(run: Run, task, log=print) -> None:
     histories = json.loads(hist_path.read_text()) if hist_path.exists() else {}
     bcfg = bc.BCConfig(steps=cfg.bc_steps, batch_size=cfg.bc_batch, lr=cfg.bc_lr, seed=cfg.seed,
                        log_every=max(1, min(500, cfg.bc_steps // 4)),
-                       augment_pad=4 if ncfg.cameras else 0)  # fmt: skip
+                       augment_pad=4 if ncfg.cameras else 0, obs_noise=cfg.bc_obs_noise,
+                       val_fraction=cfg.bc_val_fraction)  # fmt: skip
     run.models.mkdir(parents=True, exist_ok=True)
     for kind in kinds:
         if (run.models / kind).exists():

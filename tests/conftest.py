@@ -6,11 +6,13 @@ import os
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+import fcntl  # noqa: E402
 import pathlib  # noqa: E402
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from rgen_jax.demos import collect  # noqa: E402
 from rgen_jax.sim import Env, EnvConfig  # noqa: E402
 from tasks.common import box_scene  # noqa: E402
 
@@ -31,6 +33,24 @@ def box_model():
 def env(box_model):
     """The box scene without cameras (physics tests)."""
     return Env(box_model, EnvConfig(cameras=(), horizon=1000), objects=("box",))
+
+
+@pytest.fixture(scope="session")
+def threading_d0_source(tmp_path_factory, worker_id):
+    """Two scripted Threading D0 source demos (no cameras, seed 0), collected once per test run
+    by `collect_dataset`: the first xdist worker to ask collects them under a file lock, the
+    others wait and read the same file (the collection compiles for about two minutes)."""
+    base = tmp_path_factory.getbasetemp()
+    root = base if worker_id == "master" else base.parent  # shared by one run's workers
+    path = root / "threading_d0_source.hdf5"
+    with open(root / "threading_d0_source.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not path.exists():
+            collect.collect_dataset(
+                "threading", path, num=2, variant="D0", batch=2, seed=0, cameras=False,
+                log=lambda s: None,
+            )  # fmt: skip
+    return path
 
 
 @pytest.fixture(scope="session")
@@ -66,13 +86,29 @@ def scripted_signals(task, signals, keys, length=None):
     return jax.device_get(jax.jit(jax.vmap(episode))(keys))
 
 
-# The file that takes longest on a 2-core CI machine is collected first: `--dist loadfile` hands
-# files out in collection order, so the smoke pipeline (test_train.py, most of the run) starts
-# among the first instead of last, after every other file. pytest-xdist 3.5+ reorders files by
-# their number of tests unless given `--no-loadscope-reorder` (3.8+; pyproject.toml's addopts):
-# without it the smoke pipeline, five tests, started 11 minutes into a 32-minute run.
-_FIRST = ("test_train.py",)
+# Files run longest first: `--dist loadfile` hands files to the two workers in collection order
+# as they fall idle, so the longest-first order (cold CPU seconds, measured on 2 cores) keeps
+# one long file from starting last while the other worker idles. pytest-xdist 3.5+ reorders
+# files by their number of tests unless given `--no-loadscope-reorder` (pyproject's addopts).
+# Files not named here run after these, in name order.
+_ORDER = (
+    "test_train.py",  # the smoke pipeline
+    "test_fidelity.py",
+    "test_env.py",
+    "test_nut_assembly.py",
+    "test_datagen.py",
+    "test_parallel.py",
+    "test_three_piece_assembly.py",
+    "test_coffee_preparation.py",
+    "test_coffee.py",
+    "test_controller.py",
+    "test_threading.py",
+    "test_rrt.py",
+    "test_hsp.py",
+    "test_render.py",
+)
 
 
 def pytest_collection_modifyitems(items):
-    items.sort(key=lambda item: item.path.name not in _FIRST)  # stable: keeps the rest in order
+    rank = {name: i for i, name in enumerate(_ORDER)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file

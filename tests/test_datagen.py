@@ -1,5 +1,6 @@
 """Data generation: transform algebra, stage splits, source selection, source-demo replay."""
 
+import dataclasses
 import json
 import math
 import re
@@ -17,7 +18,6 @@ from rgen_jax.datagen import mimicgen
 from rgen_jax.datagen import run as datagen_run
 from rgen_jax.demos import collect, hdf5
 from rgen_jax.demos import source as src_lib
-from rgen_jax.sim import EnvConfig
 from rgen_jax.sim import controller as ctl
 
 
@@ -138,20 +138,15 @@ def test_interpolation_ends_on_both_poses():
 
 
 @pytest.fixture(scope="module")
-def threading_source(tmp_path_factory):
-    """One scripted Threading D0 demo (no cameras), its episode key, and its HDF5 file."""
-    task = tasks.make(
-        "threading", "D0", env_config=EnvConfig(cameras=(), terminate_on_success=False)
-    )
+def threading_source(threading_d0_source):
+    """The run's scripted Threading D0 source demos (conftest.py), the task and environment
+    they were collected in, and the episode key of the first demo."""
+    path = threading_d0_source
+    env_args = hdf5.validate(path)
+    task = tasks.make("threading", "D0")
+    task.env_config = dataclasses.replace(task.env_config, cameras=(), terminate_on_success=False)
     env = task.make_env()
-    episode = collect.make_episode_fn(task, env)
-    keys = jax.random.split(jax.random.PRNGKey(2), 1)
-    records, success, _ = jax.device_get(episode(keys))
-    assert success[0].any(), "the scripted source demo failed"
-    end = int(np.argmax(success[0])) + 1
-    demo = jax.tree.map(lambda x: np.asarray(x[0, :end]), records)
-    path = tmp_path_factory.mktemp("src") / "source.hdf5"
-    hdf5.write_demos(path, [demo], {"task": "threading", "variant": "D0"})
+    keys = jnp.asarray(env_args["collection"]["episode_keys"][:1], jnp.uint32)
     return task, env, keys, path
 
 
@@ -159,7 +154,7 @@ def threading_source(tmp_path_factory):
 def test_identity_replay_reproduces_the_source_success(threading_source):
     """The source demo replayed in its own scene (same reset) without noise succeeds again."""
     task, env, keys, path = threading_source
-    demos, _ = hdf5.read_demos(path)
+    demos = hdf5.read_demos(path)[0][:1]  # the first demo alone: selection has one choice
     ccfg = env.config.controller
     sources = src_lib.build_sources(
         demos, task.stages(), ccfg.max_delta_pos, ccfg.max_delta_rot, np.random.default_rng(0)
@@ -263,7 +258,7 @@ def test_generation_help_names_the_command_and_only_real_flags(capsys):
 
 def test_generation_never_writes_over_its_source(tmp_path, capsys):
     """--out naming the source file is refused, --overwrite or not, and the source is kept; a
-    directory given as the source is named as such."""
+    directory given as the source is named as such; so is a negative action noise."""
     src = tmp_path / "src.hdf5"
     src.write_bytes(b"the source demos")
     base = ["--task", "threading", "--source", str(src)]
@@ -275,6 +270,10 @@ def test_generation_never_writes_over_its_source(tmp_path, capsys):
     argv = ["--task", "threading", "--source", str(tmp_path), "--out", str(tmp_path / "g.hdf5")]
     assert datagen_cli.main(argv) == 2
     assert "is a directory" in capsys.readouterr().err
+    assert not (tmp_path / "g.hdf5").exists()
+    argv = [*base, "--action-noise", "-0.1", "--out", str(tmp_path / "g.hdf5")]
+    assert datagen_cli.main(argv) == 2
+    assert "--action-noise must be >= 0" in capsys.readouterr().err
     assert not (tmp_path / "g.hdf5").exists()
 
 

@@ -6,7 +6,8 @@ import h5py
 import numpy as np
 import pytest
 
-from rgen_jax.demos import collect, hdf5
+from rgen_jax.demos import __main__ as collect_cli
+from rgen_jax.demos import hdf5
 
 _T = 6
 
@@ -91,16 +92,17 @@ def test_truncated_and_mislabelled_files_are_explained(tmp_path):
 def test_collect_cli_rejects_bad_input_and_keeps_existing_output(tmp_path, capsys):
     out = tmp_path / "demos.hdf5"
     out.write_bytes(b"keep me")
-    assert collect.main(["--task", "threading", "--out", str(out)]) == 2
+    assert collect_cli.main(["--task", "threading", "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
     assert out.read_bytes() == b"keep me"
-    assert collect.main(["--task", "sewing", "--out", str(tmp_path / "x.hdf5")]) == 2
+    assert collect_cli.main(["--task", "sewing", "--out", str(tmp_path / "x.hdf5")]) == 2
     assert "unknown task 'sewing'" in capsys.readouterr().err
     assert (
-        collect.main(["--task", "coffee", "--variant", "D9", "--out", str(tmp_path / "y.hdf5")])
+        collect_cli.main(["--task", "coffee", "--variant", "D9", "--out", str(tmp_path / "y.hdf5")])
         == 2
     )
     assert "unknown variant 'D9'" in capsys.readouterr().err
-    assert collect.main(["--task", "coffee", "--num", "0", "--out", str(tmp_path / "z.hdf5")]) == 2
+    argv = ["--task", "coffee", "--num", "0", "--out", str(tmp_path / "z.hdf5")]
+    assert collect_cli.main(argv) == 2
     assert "must be >= 1" in capsys.readouterr().err
     assert not any((tmp_path / n).exists() for n in ("x.hdf5", "y.hdf5", "z.hdf5"))

@@ -11,7 +11,7 @@ from conftest import scripted_signals
 from mujoco import mjx
 
 import tasks
-from rgen_jax.demos import collect
+from rgen_jax.demos import hdf5
 from rgen_jax.sim import EnvConfig
 from tasks.nut_assembly import task as nut_lib
 
@@ -145,7 +145,7 @@ def test_datagen_info_records_the_fixed_pegs(task):
     them along with the nuts (as MimicGen's get_object_poses does)."""
     env = task.make_env()
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    rec = collect.record_step(task, env, state, jnp.zeros(7))
+    rec = hdf5.record_step(task, env, state, jnp.zeros(7))
     poses = rec["datagen_info"]["object_poses"]
     assert set(poses) == {"square_nut", "round_nut", "square_peg", "round_peg"}
     np.testing.assert_allclose(poses["square_peg"][:3, 3], [0.23, 0.1, 0.83], atol=1e-6)

@@ -86,18 +86,37 @@ def test_sharded_batch_matches_one_device_and_rejects_uneven_batches():
     assert "toy ok" in out
 
 
-def test_sharded_physics_matches_one_device():
+def _episodes_one_by_one(jit_reset, jit_step, keys, steps):
+    """The box-scene episodes of `test_sharded_physics_matches_one_device`, one environment at a
+    time through the session's compiled reset and step (conftest.py; test_env.py compiles the
+    same programs, so the persistent cache usually has them)."""
+    out = []
+    for key in keys:
+        k_reset, k_act = jax.random.split(key)
+        s, rows = jit_reset(k_reset), []
+        for k in jax.random.split(k_act, steps):
+            s = jit_step(s, jax.random.uniform(k, (7,), minval=-1.0, maxval=1.0))
+            rows.append((s.data.qpos, s.obs["object"], s.info["unstable"]))
+        out.append([np.stack([np.asarray(r[i]) for r in rows]) for i in range(3)])
+    return [np.stack([o[i] for o in out]) for i in range(3)]
+
+
+def test_sharded_physics_matches_one_device(jit_reset, jit_step, tmp_path):
     # Batched environment steps (MJX physics, controller, observations) of 4 box-scene
-    # environments under random actions: split over 2 devices vs one device, same keys. The
-    # generation, collection and evaluation entry points all go through `data_parallel`.
-    out = _run_two_devices(
-        """
+    # environments under random actions, split over 2 devices (a subprocess), against the same
+    # episodes run one environment at a time on one device (here). The generation, collection
+    # and evaluation entry points all go through `data_parallel`.
+    ref = _episodes_one_by_one(jit_reset, jit_step, jax.random.split(jax.random.PRNGKey(3), 4), 4)
+    out = tmp_path / "split.npz"
+    _run_two_devices(
+        f"""
         import jax, numpy as np
         from rgen_jax import parallel
         from rgen_jax.sim import Env, EnvConfig
         from tasks.common import box_scene
 
-        env = Env(box_scene(), EnvConfig(cameras=(), horizon=100), objects=("box",))
+        # The session's box-scene environment (tests/conftest.py: `env`).
+        env = Env(box_scene(), EnvConfig(cameras=(), horizon=1000), objects=("box",))
 
         def episode(key):
             k_reset, k_act = jax.random.split(key)
@@ -107,23 +126,24 @@ def test_sharded_physics_matches_one_device():
             return jax.lax.scan(body, env.reset(k_reset), jax.random.split(k_act, 4))[1]
 
         keys = jax.random.split(jax.random.PRNGKey(3), 4)
-        single = jax.device_get(parallel.data_parallel(jax.vmap(episode), None)(keys))
         mesh = parallel.make_mesh(2)
-        split = jax.device_get(parallel.data_parallel(jax.vmap(episode), mesh)(keys))
-        # Equal to float32 round-off: XLA may compile a 2-environment and a 4-environment
-        # program differently (seen: 2e-6 after 6 steps); flags are exact.
-        for a, b in zip(single, split):
-            assert a.shape == b.shape, (a.shape, b.shape)
-            if a.dtype == bool:
-                np.testing.assert_array_equal(a, b)
-            else:
-                np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
-        # The environments differ from one another, so a shuffled batch would be caught.
-        assert np.abs(single[0][0] - single[0][1]).max() > 1e-3
-        print("physics ok")
+        split = parallel.data_parallel(jax.vmap(episode), mesh)(keys)
+        assert len(split[0].sharding.device_set) == 2, split[0].sharding
+        np.savez({str(out)!r}, *jax.device_get(split))
         """
     )
-    assert "physics ok" in out
+    with np.load(out) as f:
+        split = [f[f"arr_{i}"] for i in range(3)]
+    # Equal to float32 round-off (a batched and a one-environment program compile differently;
+    # test_env.py bounds the same gap after one step); flags are exact.
+    for a, b in zip(ref, split, strict=True):
+        assert a.shape == b.shape, (a.shape, b.shape)
+        if a.dtype == bool:
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+    # The environments differ from one another, so a shuffled batch would be caught.
+    assert np.abs(ref[0][0] - ref[0][1]).max() > 1e-3
 
 
 def test_episode_keys_do_not_depend_on_the_batch():

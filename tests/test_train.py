@@ -24,9 +24,11 @@ SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1"]
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
+def smoke_run(tmp_path_factory, threading_d0_source):
+    # The source demos are the run's shared scripted collection (conftest.py): the pipeline
+    # copies them instead of collecting its own.
     root = tmp_path_factory.mktemp("runs") / "threading_smoke"
-    assert train.main([*SMOKE, "--run", str(root)]) == 0
+    assert train.main([*SMOKE, "--source", str(threading_d0_source), "--run", str(root)]) == 0
     return root
 
 

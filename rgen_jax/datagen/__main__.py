@@ -45,6 +45,11 @@ def main(argv=None) -> int:
         choices=["random", "nearest"],
         help="source selection (default: the task's MimicGen setting)",
     )
+    p.add_argument(
+        "--action-noise",
+        type=float,
+        help="std of the noise on the normalised arm actions (default: MimicGen's 0.05)",
+    )
     p.add_argument("--batch", type=int, default=256, help="attempts per jitted batch")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-attempts", type=int, default=100_000)
@@ -59,7 +64,7 @@ def main(argv=None) -> int:
             args.task, args.source, args.out, num=args.num, variant=args.variant,
             mode=args.mode, selection=args.selection, batch=args.batch, seed=args.seed,
             max_attempts=args.max_attempts, devices=args.devices, overwrite=args.overwrite,
-            resume=not args.no_resume,
+            resume=not args.no_resume, action_noise=args.action_noise,
         )  # fmt: skip
     except (ValueError, FileExistsError, hdf5.DatasetError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -190,9 +190,13 @@ def generate(
     return stats
 
 
-def prepare(task_name: str, variant: str, source: str, mode: str, selection: str | None, seed: int):
+def prepare(task_name: str, variant: str, source: str, mode: str, selection: str | None, seed: int,
+            action_noise: float | None = None):  # fmt: skip
     """(task, source demos, per-stage sources, generation config) for one generation run;
-    ValueError / hdf5.DatasetError when the source file does not fit the task."""
+    ValueError / hdf5.DatasetError when the source file does not fit the task. `action_noise`
+    None keeps MimicGen's 0.05."""
+    if action_noise is not None and not action_noise >= 0:
+        raise ValueError(f"action noise must be >= 0, got {action_noise}")
     import tasks  # noqa: PLC0415 (by name: the task registry, imported where a name is resolved)
 
     task = tasks.make(task_name, variant)
@@ -208,19 +212,20 @@ def prepare(task_name: str, variant: str, source: str, mode: str, selection: str
     sources = src_lib.task_sources(task, demos, seed, skill_only=mode == "skill")
     # Unset: the task's MimicGen configuration (Nut Assembly: nearest, k 3; the others random).
     selection = selection or task.source_selection
+    noise = {} if action_noise is None else {"action_noise": float(action_noise)}
     if mode == "mimicgen":
-        config = mimicgen.MimicGenConfig(selection=selection, nearest_k=task.nearest_k)
+        config = mimicgen.MimicGenConfig(selection=selection, nearest_k=task.nearest_k, **noise)
     else:
-        config = skill.SkillGenConfig(selection=selection, nearest_k=task.nearest_k)
+        config = skill.SkillGenConfig(selection=selection, nearest_k=task.nearest_k, **noise)
     return task, demos, sources, config
 
 
 def settings(task: str, variant: str, mode: str, selection: str | None, seed: int,
-             source: str | pathlib.Path) -> dict:  # fmt: skip
+             source: str | pathlib.Path, action_noise: float | None = None) -> dict:  # fmt: skip
     """What makes the kept batches of a run one dataset; a resume must match them."""
     digest = hashlib.sha256(pathlib.Path(source).read_bytes()).hexdigest()
     return {"task": task, "variant": variant, "mode": mode, "selection": selection, "seed": seed,
-            "source_sha256": digest}  # fmt: skip
+            "action_noise": action_noise, "source_sha256": digest}  # fmt: skip
 
 
 def check_resume(parts: pathlib.Path, settings: dict) -> None:
@@ -245,7 +250,8 @@ def generate_dataset(task_name: str, source: str | pathlib.Path, out: str | path
                      num: int = 1000, variant: str = "D2", mode: str = "skill",
                      selection: str | None = None, batch: int = 256, seed: int = 0,
                      max_attempts: int = 100_000, devices: int | None = None,
-                     overwrite: bool = False, resume: bool = True, log=print) -> dict:  # fmt: skip
+                     overwrite: bool = False, resume: bool = True,
+                     action_noise: float | None = None, log=print) -> dict:  # fmt: skip
     """Generate `num` demos of task `task_name` at `variant` from the source demos into `out`
     (robomimic HDF5) and `out`.stats.json; returns {out, kept, attempts, success_rate, wall_s}.
 
@@ -257,6 +263,8 @@ def generate_dataset(task_name: str, source: str | pathlib.Path, out: str | path
     parts = out.with_name(out.name + ".parts")
     if num < 1 or batch < 1:
         raise ValueError("--num and --batch must be >= 1")
+    if action_noise is not None and not action_noise >= 0:
+        raise ValueError(f"--action-noise must be >= 0, got {action_noise}")
     # Whatever the flags, the output never replaces the input.
     if out.resolve() == source.resolve():
         raise ValueError(f"--out {out} is the --source file; write the output elsewhere")
@@ -265,10 +273,12 @@ def generate_dataset(task_name: str, source: str | pathlib.Path, out: str | path
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
     hdf5.validate(source)
-    run_settings = settings(task_name, variant, mode, selection, seed, source)
+    run_settings = settings(task_name, variant, mode, selection, seed, source, action_noise)
     if resume:
         check_resume(parts, run_settings)
-    task, demos, sources, config = prepare(task_name, variant, str(source), mode, selection, seed)
+    task, demos, sources, config = prepare(
+        task_name, variant, str(source), mode, selection, seed, action_noise
+    )
     if not resume and parts.exists():
         for f in parts.glob("*"):
             f.unlink()

@@ -12,7 +12,7 @@ Per stage k (one environment; batch with vmap):
   5. replay the skill segment open loop (OSC targets + action noise, the gripper copied), then
      hold its final target until the stage's `planner.steps + longest segment` steps are used.
 The stages are one `lax.scan` (its body compiles once however many stages a task has). Every
-step is recorded (`collect.record_step`) with its phase (0 connect, 1 skill, 2 holding) and stage.
+step is recorded (`hdf5.record_step`) with its phase (0 connect, 1 skill, 2 holding) and stage.
 Failures (IK, plan) are counted per stage and the episode is still run: the success filter
 drops it. The HSP supervision per kept episode: the initiation pose of each stage, the skill
 steps and the stage's termination signal.
@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from rgen_jax import geometry
-from rgen_jax.demos import collect
+from rgen_jax.demos import hdf5
 from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.sim import controller as ctl
@@ -162,7 +162,7 @@ class SkillGen:
                     state, nxt.data.site_xpos[site], nxt.data.site_xmat[site].reshape(3, 3)
                 )
                 action = jnp.where(connecting, jnp.concatenate([moved, grip[None]]), skill_action)
-                rec = collect.record_step(self.task, env, state, action)
+                rec = hdf5.record_step(self.task, env, state, action)
                 phase = jnp.where(connecting, 0, jnp.where(t - n_start < length, 1, 2))
                 grip = jnp.where(connecting, grip, g_skill)
                 return (nxt, grip), (rec, nxt.info["success"], nxt.info["unstable"], phase)

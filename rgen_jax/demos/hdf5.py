@@ -13,6 +13,9 @@ Layout (robomimic + MimicGen's datagen_info):
   data/demo_<k>/datagen_info/subtask_term_signals/<name>  (T,) 0/1
   data/demo_<k>/skill_info/...              (generated skill-mode demos only) phase (T,) 0 connect
                                             / 1 skill, stage (T,), init_pose (K, 4, 4)
+
+`record_step` builds that per-step record on the device; the scripted collection and both
+generation modes share it.
 """
 
 import json
@@ -20,9 +23,42 @@ import os
 import pathlib
 
 import h5py
+import jax.numpy as jnp
 import numpy as np
 
+from rgen_jax import geometry
+
 REQUIRED_ENV_ARGS = ("task", "variant")
+
+
+def record_step(task, env, state, action) -> dict:
+    """What a dataset stores of one step: obs, action, flat state, datagen_info (robomimic)."""
+    d = state.data
+    eef = geometry.pose_matrix(
+        d.site_xpos[env.robot.eef_site], d.site_xmat[env.robot.eef_site].reshape(3, 3)
+    )
+    bodies = dict(zip(env.object_names, (int(b) for b in env.object_bodies), strict=True))
+    # Stage reference objects that are no observed object (fixed pegs) are recorded too, as
+    # MimicGen's get_object_poses does: generation transforms segments by their poses.
+    for s in task.stages():
+        bodies.setdefault(s.reference_object, task.model.body(s.reference_object).id)
+    objects = {name: geometry.pose_matrix(d.xpos[b], d.xmat[b].reshape(3, 3))
+               for name, b in bodies.items()}  # fmt: skip
+    signals = {
+        s.name: (s.termination(d) if s.termination is not None else task.success(d))
+        for s in task.stages()
+    }
+    return {
+        "obs": state.obs,
+        "actions": action,
+        "states": jnp.concatenate([d.qpos, d.qvel]),
+        "datagen_info": {
+            "eef_pose": eef,
+            "object_poses": objects,
+            "gripper_action": action[-1:],
+            "subtask_term_signals": signals,
+        },
+    }
 
 
 class DatasetError(ValueError):

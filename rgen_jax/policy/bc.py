@@ -36,6 +36,10 @@ class BCConfig:
     val_fraction: share of demos held out for validation.
     log_every: steps between validation evaluations (one jitted scan each).
     augment_pad: random-shift padding in pixels (0: none).
+    obs_noise: std of the Gaussian noise added to every low-dimensional input, in units of that
+      input's standard deviation over the training set (0: none). It smooths the learned map
+      across neighbouring states, so that with a few demos the skill models average the
+      generation's action noise instead of memorising it.
     seed: PRNG seed of initialisation, minibatches and augmentation.
     """
 
@@ -47,6 +51,7 @@ class BCConfig:
     val_fraction: float = 0.1
     log_every: int = 500
     augment_pad: int = 4
+    obs_noise: float = 0.0
     seed: int = 0
 
 
@@ -157,13 +162,17 @@ def make_loss(kind: str, cfg: nets.NetConfig, pos_weight: float = 1.0) -> Callab
     return loss
 
 
-def _augment(rng, obs, cameras, pad):
-    if not pad:
-        return obs
+def _augment(rng, obs, cameras, pad, noise_std):
+    """DrQ's random shift of the camera images; Gaussian noise of std `noise_std[key]` on the
+    low-dimensional inputs."""
     obs = dict(obs)
-    for i, key in enumerate(cameras):
-        keys = jax.random.split(jax.random.fold_in(rng, i), obs[key].shape[0])
-        obs[key] = jax.vmap(lambda k, im: nets.random_shift(k, im, pad))(keys, obs[key])
+    if pad:
+        for i, key in enumerate(cameras):
+            keys = jax.random.split(jax.random.fold_in(rng, i), obs[key].shape[0])
+            obs[key] = jax.vmap(lambda k, im: nets.random_shift(k, im, pad))(keys, obs[key])
+    for i, (key, std) in enumerate(sorted(noise_std.items())):
+        noise = jax.random.normal(jax.random.fold_in(rng, len(cameras) + i), obs[key].shape)
+        obs[key] = obs[key] + std * noise
     return obs
 
 
@@ -186,10 +195,17 @@ def train(
     data = jax.tree.map(jnp.asarray, {k: v for k, v in train_set.items() if k != "demo"})
     n = len(train_set["demo"])
     cameras = model.cfg.cameras
+    noise_std = {}
+    if cfg.obs_noise > 0:
+        noise_std = {
+            k: cfg.obs_noise * jnp.maximum(jnp.std(data["obs"][k], axis=0), 1e-3)
+            for k in model.cfg.lowdim
+        }
 
     def batch_loss(params, batch, rng):
         m = nnx.merge(graphdef, params, stats)
-        batch = dict(batch, obs=_augment(rng, batch["obs"], cameras, cfg.augment_pad))
+        obs = _augment(rng, batch["obs"], cameras, cfg.augment_pad, noise_std)
+        batch = dict(batch, obs=obs)
         losses, metrics = jax.vmap(lambda s: loss_fn(m, s))(batch)
         return losses.mean(), jax.tree.map(jnp.nanmean, metrics)
 
