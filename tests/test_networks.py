@@ -182,3 +182,21 @@ def test_checkpoint_round_trip_gives_identical_outputs(tmp_path):
         np.testing.assert_array_equal(checkpoint.stage_model(graphdef, stacked, k)(x), models[k](x))
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         checkpoint.load_stage_models(tmp_path / "missing")
+
+
+def test_input_noise_has_the_asked_std_and_leaves_images_alone():
+    """BC's low-dimensional input noise: zero-mean, the given per-dimension std; an image key is
+    untouched without random shift."""
+    n = 20_000
+    obs = {
+        "pos": jnp.tile(jnp.asarray([1.0, -2.0, 3.0]), (n, 1)),
+        "image": jnp.full((n, 2, 2, 3), 7, jnp.uint8),
+    }
+    std = jnp.asarray([0.01, 0.1, 1.0])
+    out = bc._augment(jax.random.PRNGKey(0), obs, ("image",), 0, {"pos": std})
+    noise = np.asarray(out["pos"] - obs["pos"])
+    np.testing.assert_allclose(noise.std(0), std, rtol=0.03)
+    assert np.all(np.abs(noise.mean(0)) < 4 * np.asarray(std) / np.sqrt(n)), noise.mean(0)
+    np.testing.assert_array_equal(np.asarray(out["image"]), np.asarray(obs["image"]))
+    same = bc._augment(jax.random.PRNGKey(0), obs, ("image",), 0, {})
+    np.testing.assert_array_equal(np.asarray(same["pos"]), np.asarray(obs["pos"]))

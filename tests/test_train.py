@@ -176,7 +176,10 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
                              ("eval_batch=0", "eval_batch must be >= 1"),
                              ("bc_batch=-1", "bc_batch must be >= 1"),
                              ("bc_lr=0", "bc_lr must be > 0"),
-                             ("hidden=0", "hidden must be")]:  # fmt: skip
+                             ("hidden=0", "hidden must be"),
+                             ("action_noise=-0.1", "action_noise must be >= 0"),
+                             ("bc_obs_noise=-1", "bc_obs_noise must be >= 0"),
+                             ("bc_val_fraction=1", "bc_val_fraction must be in")]:  # fmt: skip
         assert train.main(["--task", "threading", "--set", setting, "--run", str(run)]) == 2
         assert message in capsys.readouterr().err, setting
     # A step run alone without what the step before it leaves is one error line.
