@@ -58,8 +58,8 @@ def make_episode_fn(task, env, policy=None, mesh=None):
 
 def collect(task, num: int, batch: int, seed: int, max_attempts: int, log=print):
     """Run batches until `num` successful episodes; returns (demos, attempts, successes,
-    unstable episodes, the episode key of each demo). `env.reset(key)` of a demo's key (with
-    the collection's scripted policy) rebuilds its scene."""
+    unstable episodes, the episode key of each demo). A demo's key given to an episode of
+    `make_episode_fn` resets its scene again (and draws the scripted policy's randomness)."""
     env = task.make_env()
     episode = make_episode_fn(task, env)
     rng = jax.random.PRNGKey(seed)
