@@ -36,12 +36,13 @@ def env(box_model):
 
 
 @pytest.fixture(scope="session")
-def threading_d0_source(tmp_path_factory, worker_id):
+def threading_d0_source(tmp_path_factory, request):
     """Two scripted Threading D0 source demos (no cameras, seed 0), collected once per test run
     by `collect_dataset`: the first xdist worker to ask collects them under a file lock, the
     others wait and read the same file (the collection compiles for about two minutes)."""
     base = tmp_path_factory.getbasetemp()
-    root = base if worker_id == "master" else base.parent  # shared by one run's workers
+    # An xdist worker's base directory lies in one directory per run, shared by its workers.
+    root = base.parent if hasattr(request.config, "workerinput") else base
     path = root / "threading_d0_source.hdf5"
     with open(root / "threading_d0_source.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
