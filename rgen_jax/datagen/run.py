@@ -194,9 +194,7 @@ def prepare(task_name: str, variant: str, source: str, mode: str, selection: str
             action_noise: float | None = None):  # fmt: skip
     """(task, source demos, per-stage sources, generation config) for one generation run;
     ValueError / hdf5.DatasetError when the source file does not fit the task. `action_noise`
-    None keeps MimicGen's 0.05."""
-    if action_noise is not None and not action_noise >= 0:
-        raise ValueError(f"action noise must be >= 0, got {action_noise}")
+    None keeps MimicGen's 0.05 (`generate_dataset` checks it)."""
     import tasks  # noqa: PLC0415 (by name: the task registry, imported where a name is resolved)
 
     task = tasks.make(task_name, variant)
