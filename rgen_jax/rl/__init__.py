@@ -1,0 +1,2 @@
+"""Residual RL fine-tuning of skill policies (the paper's section 4.2): the replay buffer
+(`replay`), the residual DrQ-v2 agent (`drq`), the parallel training loop (`loop`)."""

@@ -1,0 +1,162 @@
+"""Residual RL: the replay buffer's n-step sampling, the residual agent, learning on a toy reach."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rgen_jax.rl import drq, loop
+from rgen_jax.rl import replay as rp
+
+GAMMA = 0.9
+
+
+def _buffer(rewards, terminal, done, capacity):
+    """One environment's transitions written in order; obs and next_obs carry the step index."""
+    example = {
+        "obs": {"t": jnp.zeros(1)},
+        "residual": jnp.zeros((1, 2)),
+        "reward": jnp.zeros(1),
+        "terminal": jnp.zeros(1, bool),
+        "done": jnp.zeros(1, bool),
+        "next_obs": {"t": jnp.zeros(1)},
+    }
+    buf = rp.init(example, capacity)
+    for t, (r, term, d) in enumerate(zip(rewards, terminal, done, strict=True)):
+        buf = rp.add(
+            buf,
+            {
+                "obs": {"t": jnp.array([t], jnp.float32)},
+                "residual": jnp.full((1, 2), float(t)),
+                "reward": jnp.array([r], jnp.float32),
+                "terminal": jnp.array([term]),
+                "done": jnp.array([d]),
+                "next_obs": {"t": jnp.array([t + 0.5], jnp.float32)},
+            },
+        )
+    return buf
+
+
+def _by_start(sample):
+    out = {}
+    for i, t in enumerate(np.asarray(sample["obs"]["t"])):
+        row = (float(sample["reward"][i]), float(sample["discount"][i]),
+               float(sample["next_obs"]["t"][i]))  # fmt: skip
+        assert out.setdefault(int(t), row) == row  # one start, one answer
+        assert np.all(np.asarray(sample["residual"][i]) == t)  # the start step's own action
+    return out
+
+
+def test_n_step_returns_stop_at_episode_ends():
+    # Steps 0-2 are one episode ending in a terminal state (success), 3-4 one ending out of
+    # time, 5-7 a third still running.
+    rewards = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+    terminal = [False, False, True, False, False, False, False, False]
+    done = [False, False, True, False, True, False, False, False]
+    buf = _buffer(rewards, terminal, done, capacity=8)
+    got = _by_start(rp.sample(buf, jax.random.PRNGKey(0), 512, n_step=3, discount=GAMMA))
+    g = GAMMA
+    want = {
+        0: (1 + 2 * g + 3 * g**2, 0.0, 2.5),  # window 0-2 ends terminal: no bootstrap
+        1: (2 + 3 * g, 0.0, 2.5),  # stops at the terminal step 2
+        2: (3.0, 0.0, 2.5),
+        3: (4 + 5 * g, g**2, 4.5),  # out of time at step 4: bootstraps from its next obs
+        4: (5.0, g, 4.5),
+        5: (6 + 7 * g + 8 * g**2, g**3, 7.5),  # a full window
+    }
+    assert set(got) == set(want)  # starts 6 and 7 have no complete window yet
+    for t, (r, disc, nxt) in want.items():
+        np.testing.assert_allclose(got[t], (r, disc, nxt), rtol=1e-6, err_msg=f"start {t}")
+
+
+def test_buffer_wraps_and_samples_only_written_complete_windows():
+    # Capacity 4, six steps: slots now hold steps 2-5; with n = 2 the window of step 5 is
+    # incomplete, so starts are 2, 3 and 4 only.
+    buf = _buffer([0.0] * 6, [False] * 6, [False] * 6, capacity=4)
+    assert int(buf.count) == 4 and int(buf.ptr) == 2
+    starts = set(_by_start(rp.sample(buf, jax.random.PRNGKey(1), 256, 2, GAMMA)))
+    assert starts == {2, 3, 4}
+    assert int(rp.num_samplable(buf, 2)) == 3
+    # Partly filled: three of ten slots written, n = 1 -> starts 0, 1, 2.
+    buf = _buffer([0.0] * 3, [False] * 3, [False] * 3, capacity=10)
+    assert set(_by_start(rp.sample(buf, jax.random.PRNGKey(2), 256, 1, GAMMA))) == {0, 1, 2}
+
+
+# -- A toy reach: the base policy aims 3 cm off the goal, success needs 2 cm ---------------------
+
+BIAS = jnp.array([0.03, 0.0, 0.0])
+
+
+def _reset(rng):
+    rng_p, rng_g = jax.random.split(rng)
+    return {
+        "pos": jax.random.uniform(rng_p, (3,), minval=-0.1, maxval=0.1),
+        "goal": jax.random.uniform(rng_g, (3,), minval=-0.1, maxval=0.1),
+    }
+
+
+def _step(s, action):
+    pos = s["pos"] + 0.1 * action[:3]
+    s = dict(s, pos=pos)
+    return s, jnp.linalg.norm(pos - s["goal"]) < 0.02, jnp.zeros((), bool)
+
+
+def _base(obs):
+    arm = jnp.clip(2.0 * (obs["goal"] + BIAS - obs["pos"]), -1.0, 1.0)
+    return jnp.concatenate([arm, jnp.zeros(4)])
+
+
+TOY = loop.ResidualEnv(reset=_reset, observe=lambda s: s, step=_step, base_action=_base, budget=40)
+
+
+def _toy_trainer(alpha, seed=0):
+    cfg = drq.DrQConfig(lowdim=("pos", "goal"), hidden=128, feature_dim=32, alpha=alpha)
+    agent, state = drq.make(cfg, 6, jax.random.PRNGKey(seed))
+    lc = loop.LoopConfig(
+        num_envs=32, batch_size=256, updates_per_step=2, capacity=500, seed_frames=1000,
+        std_init=0.2, std_final=0.05, std_steps=40_000, chunk=100,
+    )  # fmt: skip
+    trainer = loop.Trainer(TOY, agent, lc)
+    return trainer, trainer.init(jax.random.PRNGKey(seed + 1), state)
+
+
+def test_residual_policy_starts_at_the_base_policy():
+    trainer, ls = _toy_trainer(alpha=5.0)
+    obs = jax.vmap(_reset)(jax.random.split(jax.random.PRNGKey(3), 64))
+    base = jax.vmap(_base)(obs)
+    res = jax.vmap(lambda o, b: trainer.agent.residual(ls.agent, o, b))(obs, base)
+    assert np.all(np.asarray(res) == 0.0)
+    ev = trainer.evaluate(ls.agent, jax.random.PRNGKey(5), num_envs=64, residual=True)
+    base_ev = trainer.evaluate(ls.agent, jax.random.PRNGKey(5), num_envs=64, residual=False)
+    assert float(ev["success"]) == float(base_ev["success"])
+
+
+def _train(trainer, ls, chunks):
+    for _ in range(chunks):
+        ls, metrics = trainer.run_chunk(ls)
+    return ls, metrics
+
+
+@pytest.mark.slow
+def test_residual_rl_fixes_a_biased_base_policy():
+    trainer, ls = _toy_trainer(alpha=5.0)
+    key = jax.random.PRNGKey(5)
+    before = trainer.evaluate(ls.agent, key, num_envs=256, residual=False)
+    assert 0.05 < float(before["success"]) < 0.4  # the base passes near the goal only by chance
+    ls, _ = _train(trainer, ls, 48)  # 153,600 environment steps
+    after = trainer.evaluate(ls.agent, key, num_envs=256, residual=True)
+    assert float(after["success"]) >= 0.9, jax.device_get(after)
+    # The fix is small: about the base's gain times its 3 cm bias, not a new policy.
+    assert float(after["residual_norm"]) < 0.15
+    assert int(ls.env_steps) == 48 * 100 * 32 and int(ls.replay.count) == 500
+
+
+@pytest.mark.slow
+def test_the_penalty_bounds_the_residual():
+    runs = {}
+    for alpha in (0.0, 500.0):
+        trainer, ls = _toy_trainer(alpha=alpha)
+        ls, _ = _train(trainer, ls, 16)
+        runs[alpha] = trainer.evaluate(ls.agent, jax.random.PRNGKey(5), num_envs=256, residual=True)
+    assert float(runs[0.0]["residual_norm"]) > 1.0  # unpenalised, the residual saturates
+    assert float(runs[500.0]["residual_norm"]) < 0.05
