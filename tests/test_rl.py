@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgen_jax.rl import drq, loop
+from rgen_jax.rl import drq, finetune, loop
 from rgen_jax.rl import replay as rp
 
 GAMMA = 0.9
@@ -160,3 +160,33 @@ def test_the_penalty_bounds_the_residual():
         runs[alpha] = trainer.evaluate(ls.agent, jax.random.PRNGKey(5), num_envs=256, residual=True)
     assert float(runs[0.0]["residual_norm"]) > 1.0  # unpenalised, the residual saturates
     assert float(runs[500.0]["residual_norm"]) < 0.05
+
+
+def test_killed_finetuning_resumes_from_its_checkpoint(tmp_path):
+    """Two chunks, stop, two more from the checkpoint == four chunks straight through."""
+    cfg = drq.DrQConfig(lowdim=("pos", "goal"), hidden=32, feature_dim=16)
+    lc = loop.LoopConfig(
+        num_envs=8, batch_size=32, updates_per_step=1, capacity=30, seed_frames=16,
+        std_steps=1000, chunk=10,
+    )  # fmt: skip
+    per_chunk = lc.chunk * lc.num_envs
+
+    def run(out, chunks):
+        fc = finetune.FinetuneConfig(steps=chunks * per_chunk, eval_every=10**6, eval_envs=8,
+                                     checkpoint_every=1)  # fmt: skip
+        return finetune.finetune_stage(TOY, cfg, lc, fc, out, 6, log=lambda s: None,
+                                       progress=False)  # fmt: skip
+
+    _, straight, _ = run(tmp_path / "straight", 4)
+    run(tmp_path / "killed", 2)
+    agent, state, history = run(tmp_path / "killed", 4)
+    # The base row, the end of the first run, the end of the resumed one.
+    assert [r["env_steps"] for r in history] == [0, 2 * per_chunk, 4 * per_chunk]
+    assert int(state.updates) == int(straight.updates) > 0
+    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(straight), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    abstract = jax.eval_shape(loop.Trainer(TOY, agent, lc).init, jax.random.PRNGKey(0), state)
+    ls, _ = finetune.restore_state(tmp_path / "killed" / "state", abstract)
+    assert int(ls.env_steps) == 4 * per_chunk
+    assert int(ls.replay.count) == lc.capacity and int(ls.replay.ptr) == 4 * lc.chunk % lc.capacity
+    assert (tmp_path / "killed" / "curves.png").exists()

@@ -111,7 +111,7 @@ def evaluate(
         keys = jnp.asarray(np.stack([seed_keys[seed][i] for _, seed, i in padded]))
         md = hsp_lib.Mode(*(
             jnp.asarray([flags[v].get(f, False) for v, _, _ in padded], bool)
-            for f in ("priv_pose", "replan", "learned_term")
+            for f in hsp_lib.MODE_FLAGS
         ))  # fmt: skip
         t0 = time.perf_counter()
         h, qpos = jax.device_get(rollout(models, md, keys))

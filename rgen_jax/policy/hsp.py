@@ -9,7 +9,9 @@ Every environment is in its own stage and phase:
       distance (App. D) to the current target exceeds `replan_threshold` (0.05). The phase ends
       `settle_steps` after the segment's last target;
   skill (1): the stage's skill policy acts (OSC) until the stage terminates: the hand-crafted
-      predicate (the main results) or the learned classifier (an option); then the next stage;
+      predicate (the main results) or the learned classifier (an option); then the next stage.
+      With fine-tuned skills (ReinforceGen), a fine-tuned stage's action is the BC skill's
+      plus its residual (`rgen_jax.rl`), clipped to [-1, 1];
   done (2): all stages ended; the arm holds.
 One control step for the whole batch (`step`) runs the predictions per environment (vmap), then
 the planner for just the environments that need a plan (gathered into chunks of `plan_chunk`,
@@ -22,6 +24,7 @@ stacked on a leading axis; every stage's model is applied and the current stage'
 """
 
 import dataclasses
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -68,15 +71,20 @@ class Mode:
       priv_pose: () bool the privileged teacher predicts initiation poses (HSP-Priv).
       replan: () bool real-time replanning with the learned predictor (HSP + Replan).
       learned_term: () bool the learned termination classifier ends skills.
+      finetuned: () bool fine-tuned stages add their residual to the skill (ReinforceGen).
     """
 
     priv_pose: jax.Array
     replan: jax.Array
     learned_term: jax.Array
+    finetuned: jax.Array
 
 
-def mode(priv_pose=False, replan=False, learned_term=False) -> Mode:
-    return Mode(*(jnp.asarray(x, bool) for x in (priv_pose, replan, learned_term)))
+MODE_FLAGS = ("priv_pose", "replan", "learned_term", "finetuned")
+
+
+def mode(priv_pose=False, replan=False, learned_term=False, finetuned=False) -> Mode:
+    return Mode(*(jnp.asarray(x, bool) for x in (priv_pose, replan, learned_term, finetuned)))
 
 
 VARIANTS = {
@@ -84,7 +92,11 @@ VARIANTS = {
     "hsp": dict(),
     "hsp_replan": dict(replan=True),
     "hsp_replan_learned_term": dict(replan=True, learned_term=True),
+    "reinforcegen_priv": dict(priv_pose=True, finetuned=True),
+    "reinforcegen": dict(replan=True, finetuned=True),
 }
+# Variants that need fine-tuned skills (`Models.residual`).
+FINETUNED_VARIANTS = tuple(k for k, v in VARIANTS.items() if v.get("finetuned"))
 
 
 @struct.dataclass
@@ -136,11 +148,14 @@ class Models:
 
     Attributes:
       pose, skill, term: stacked `nnx.State`s of the initiation, skill and termination models.
+      residual: None, or the fine-tuned skills' residual actors stacked over the K stages
+        (`rgen_jax.rl.drq.deployed`); a stage that was not fine-tuned has a zero residual.
     """
 
     pose: nnx.State
     skill: nnx.State
     term: nnx.State
+    residual: Any = None
 
 
 class HSP:
@@ -155,11 +170,15 @@ class HSP:
       graphdefs: {"pose", "skill", "term"} -> the models' `nnx.GraphDef`.
       net_config: the models' architecture (GMM sizes).
       config: runtime settings.
+      residual: the residual agent (`rgen_jax.rl.drq.DrQ`) whose actors `Models.residual`
+        holds, for the fine-tuned variants; None without fine-tuned skills.
     """
 
-    def __init__(self, task, env, sources, graphdefs, net_config, config=HSPConfig()):
+    def __init__(self, task, env, sources, graphdefs, net_config, config=HSPConfig(),
+                 residual=None):  # fmt: skip
         self.task, self.env, self.sources, self.config = task, env, sources, config
         self.graphdefs, self.net_config = graphdefs, net_config
+        self.residual = residual
         self.stages = task.stages()
         self.n_stages = len(self.stages)
         m = task.model
@@ -247,10 +266,24 @@ class HSP:
             replans=h.replans + replan.astype(jnp.int32),
         )
 
-    def _act(self, models: Models, h: HSPState, s: env_lib.State) -> tuple[jax.Array, HSPState]:
+    def _residual(self, stacked, obs: dict, base: jax.Array, k: jax.Array) -> jax.Array:
+        outs = jax.vmap(lambda st: self.residual.residual(st, obs, base))(stacked)
+        return outs[jnp.minimum(k, self.n_stages - 1)]
+
+    def _act(
+        self, models: Models, md: Mode, h: HSPState, s: env_lib.State
+    ) -> tuple[jax.Array, HSPState]:
         cfg = self.net_config
         skill_out = self._apply(nets.SKILL, models.skill, s.obs, h.stage)
         osc = nets.gmm_mode(cfg, skill_out)
+        if self.residual is not None and models.residual is not None:
+            fine = jax.lax.cond(
+                md.finetuned,
+                lambda: jnp.clip(osc + self._residual(models.residual, s.obs, osc, h.stage),
+                                 -1.0, 1.0),
+                lambda: osc,
+            )  # fmt: skip
+            osc = fine
         in_skill = h.phase == SKILL
         # Done: hold the pose with the last gripper command.
         osc = jnp.where(in_skill, osc, jnp.zeros(7).at[-1].set(h.grip))
@@ -356,7 +389,10 @@ class HSP:
         batch or one per environment (`predict_batch`)."""
         h = self.predict_batch(models, md, h, s)
         h = self._plan_batch(h, s)
-        action, h = jax.vmap(lambda hh, ss: self._act(models, hh, ss))(h, s)
+        axis = 0 if jnp.ndim(md.priv_pose) else None
+        action, h = jax.vmap(
+            lambda mm, hh, ss: self._act(models, mm, hh, ss), in_axes=(axis, 0, 0)
+        )(md, h, s)
         s = jax.vmap(lambda ss, a: self.env.step(ss, a, env_lib.MIXED))(s, action)
         h = self.advance_batch(models, md, h, s)
         return h, s

@@ -194,6 +194,19 @@ class AgentState:
     updates: jax.Array
 
 
+@struct.dataclass
+class Deployed:
+    """What a deployed residual needs of an `AgentState`: the encoder and the actor."""
+
+    encoder: nnx.State
+    actor: nnx.State
+    stats: nnx.State
+
+
+def deployed(st: AgentState) -> Deployed:
+    return Deployed(encoder=st.encoder, actor=st.actor, stats=st.stats)
+
+
 @dataclasses.dataclass(frozen=True)
 class DrQ:
     """The agent's static parts (graph definitions, optimiser) and its pure functions.
@@ -206,17 +219,11 @@ class DrQ:
     graphdefs: tuple  # (encoder, actor, critic)
     tx: optax.GradientTransformation
 
-    def _modules(self, st: AgentState, actor=None, critic=None, encoder=None):
-        ge, ga, gc = self.graphdefs
-        enc = nnx.merge(ge, st.encoder if encoder is None else encoder, st.stats)
-        act = nnx.merge(ga, st.actor if actor is None else actor)
-        cri = nnx.merge(gc, st.critic if critic is None else critic)
-        return enc, act, cri
-
-    def residual(self, st: AgentState, obs: dict, base: jax.Array) -> jax.Array:
+    def residual(self, st: AgentState | Deployed, obs: dict, base: jax.Array) -> jax.Array:
         """The deterministic residual pi_res(o) of one observation (deployment)."""
-        enc, act, _ = self._modules(st)
-        return act(enc(obs), base)
+        ge, ga, _ = self.graphdefs
+        enc = nnx.merge(ge, st.encoder, st.stats)
+        return nnx.merge(ga, st.actor)(enc(obs), base)
 
     def explore(
         self, st: AgentState, obs: dict, base: jax.Array, rng: jax.Array, std: jax.Array
