@@ -17,8 +17,8 @@ from rgen_jax.policy import hsp as hsp_lib
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--run", required=True, help="run directory made by train.py")
-    p.add_argument("--variants", default="hsp_priv,hsp,hsp_replan",
-                   help=f"comma-separated, from {','.join(hsp_lib.VARIANTS)}")  # fmt: skip
+    p.add_argument("--variants", help="comma-separated, from "
+                   f"{','.join(hsp_lib.VARIANTS)} (default: the run's)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=500, help="episodes per seed")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
     p.add_argument("--batch", type=int, help="environments per jitted batch, pooled over "
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
 
         cfg = pipeline.load_config(args.run)
         run = pipeline.Run(args.run, cfg)
-        variants = [v for v in args.variants.split(",") if v]
+        variants = [v for v in (args.variants or ",".join(cfg.variants)).split(",") if v]
         bad = [v for v in variants if v not in hsp_lib.VARIANTS]
         if bad or not variants:
             raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
@@ -44,6 +44,12 @@ def main(argv=None) -> int:
         for kind in ("pose", "skill", "term"):
             if not (run.models / kind).exists():
                 raise FileNotFoundError(f"{run.models / kind} missing: run train.py first")
+        finetuned = [v for v in variants if v in hsp_lib.FINETUNED_VARIANTS]
+        if finetuned and not (run.models / "residual").exists():
+            raise FileNotFoundError(
+                f"{', '.join(finetuned)} need fine-tuned skills ({run.models / 'residual'} "
+                "missing): run train.py's finetune step first"
+            )
         task = tasks.make(cfg.task, cfg.variant)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -5,7 +5,8 @@
 
 Steps (each skipped when its artifact exists, so a killed run resumes): scripted source demos
 -> skill-mode generation -> behaviour cloning of the per-stage initiation, skill and
-termination models -> batched evaluation of the HSP variants. See rgen_jax/pipeline.py for
+termination models -> residual RL fine-tuning of the skills (the paper's Table 6 stages)
+-> batched evaluation of the HSP and ReinforceGen variants. See rgen_jax/pipeline.py for
 the run directory's layout. `--set key=value` overrides any setting of the preset
 (e.g. `--set num_generate=200 --set obs=state`).
 """
@@ -29,7 +30,7 @@ def main(argv=None) -> int:
                    "this many local devices (default: all)")  # fmt: skip
     p.add_argument(
         "--steps",
-        default="source,generate,train,evaluate",
+        default="source,generate,train,finetune,evaluate",
         help="comma-separated subset of the steps to run",
     )
     args = p.parse_args(argv)
@@ -48,7 +49,7 @@ def main(argv=None) -> int:
         overrides["task"] = args.task
         cfg = pipeline.resolve(args.preset, overrides)
         steps = [s for s in args.steps.split(",") if s]
-        known = ("source", "generate", "train", "evaluate")
+        known = ("source", "generate", "train", "finetune", "evaluate")
         if not steps or any(s not in known for s in steps):
             raise ValueError(f"--steps must be a comma-separated subset of {','.join(known)}")
         default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")
@@ -57,11 +58,13 @@ def main(argv=None) -> int:
         # nothing behind that would refuse the corrected one.
         task = tasks.make(cfg.task, cfg.variant)
         tasks.make(cfg.task, cfg.source_variant)
+        pipeline.finetune_stage_ids(cfg, task)  # validates rl_stages
         run = pipeline.Run(args.run or default_run, cfg)
         # A step run without the step before it needs what that step leaves (unless its own
         # output exists, when it is skipped).
         needs = {"generate": ("source", run.source, run.generated),
                  "train": ("generate", run.generated, run.models),
+                 "finetune": ("train", run.models, run.models / "residual"),
                  "evaluate": ("train", run.models, run.eval / "results.json")}  # fmt: skip
         for step, (before, needed, made) in needs.items():
             alone = step in steps and before not in steps
@@ -79,6 +82,8 @@ def main(argv=None) -> int:
             pipeline.step_generate(run, devices=args.devices)
         if "train" in steps:
             pipeline.step_train(run, task)
+        if "finetune" in steps:
+            pipeline.step_finetune(run, task, devices=args.devices)
         if "evaluate" in steps:
             pipeline.step_evaluate(run, task, devices=args.devices)
     except RuntimeError as err:

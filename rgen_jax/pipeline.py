@@ -9,6 +9,9 @@ stopped (generation also resumes inside the step, from its per-batch parts):
   runs/<task>/generated.hdf5         skill-mode dataset (+ generated.stats.json)
   runs/<task>/models/<kind>/         orbax checkpoints: K stage models of each kind
   runs/<task>/models/history.json    BC loss curves (+ losses.png)
+  runs/<task>/finetune/<stage>/      residual RL of one stage's skill: start states, training
+                                     checkpoint, history.json, curves.png (`rl.finetune`)
+  runs/<task>/models/residual/       the fine-tuned stages' residuals, for evaluation
   runs/<task>/eval/results.{md,csv,json}, eval/videos/*.gif
 """
 
@@ -19,6 +22,7 @@ import shutil
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from rgen_jax import parallel
@@ -27,6 +31,8 @@ from rgen_jax.demos import source as src_lib
 from rgen_jax.policy import bc, checkpoint, evaluation
 from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
+from rgen_jax.rl import drq, finetune, skill
+from rgen_jax.rl import loop as rl_loop
 
 STATE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
 IMAGE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
@@ -55,6 +61,25 @@ class PipelineConfig:
       input's standard deviation (`bc.BCConfig.obs_noise`); 0 for none.
     bc_val_fraction: share of the generated demos held out for validation metrics (0: none,
       every demo trains).
+    rl_stages: stages whose skill residual RL fine-tunes, by name; empty: the task's
+      `finetune_skills` (the paper's Table 6); "all": every stage.
+    rl_starts: the variant whose rollouts collect the skills' start states: "hsp_replan"
+      (learned predictor with replanning, ReinforceGen) or "hsp_priv" (the privileged teacher,
+      ReinforceGen-Priv).
+    rl_steps: environment steps of fine-tuning per stage (paper: 2M).
+    rl_envs: environments stepped together.
+    rl_batch: samples per gradient update (paper: 256).
+    rl_updates: gradient updates per iteration of `rl_envs` environment steps.
+    rl_capacity: replay slots per environment (total transitions: rl_capacity * rl_envs).
+    rl_seed_frames: environment steps before the first update (paper: 4000).
+    rl_pool: start states collected per stage.
+    rl_budget: step budget of a skill episode (0: twice the stage's longest generated skill).
+    rl_hidden: actor and critic width (paper: 1024).
+    rl_lr, rl_alpha: learning rate (paper: 1e-4) and residual penalty (paper: 5).
+    rl_actor_delay: critic-only updates before the actor learns (`drq.DrQConfig.actor_delay`).
+    rl_std_init, rl_std_final, rl_std_steps: exploration std schedule (environment steps).
+    rl_chunk: iterations per jitted training call.
+    rl_eval_every, rl_eval_envs: evaluation period (environment steps) and size.
     variants: HSP variants evaluated.
     eval_episodes, eval_seeds: evaluation size (episodes per variant and seed).
     eval_batch: environments per jitted evaluation batch, pooled over variants and seeds.
@@ -79,7 +104,28 @@ class PipelineConfig:
     bc_lr: float = 1e-4
     bc_obs_noise: float = 0.0
     bc_val_fraction: float = 0.1
-    variants: tuple[str, ...] = ("hsp_priv", "hsp", "hsp_replan")
+    rl_stages: tuple[str, ...] = ()
+    rl_starts: str = "hsp_replan"
+    rl_steps: int = 2_000_000
+    rl_envs: int = 1024
+    rl_batch: int = 256
+    rl_updates: int = 8
+    rl_capacity: int = 1000
+    rl_seed_frames: int = 4000
+    rl_pool: int = 2048
+    rl_budget: int = 0
+    rl_hidden: int = 1024
+    rl_lr: float = 1e-4
+    rl_alpha: float = 5.0
+    rl_actor_delay: int = 1000
+    rl_std_init: float = 0.2
+    rl_std_final: float = 0.05
+    rl_std_steps: int = 500_000
+    rl_chunk: int = 50
+    rl_eval_every: int = 100_000
+    rl_eval_envs: int = 256
+    variants: tuple[str, ...] = ("hsp_priv", "hsp", "hsp_replan", "reinforcegen_priv",
+                                 "reinforcegen")  # fmt: skip
     eval_episodes: int = 500
     eval_seeds: tuple[int, ...] = (0, 1, 2)
     eval_batch: int = 1500
@@ -109,9 +155,26 @@ PRESETS = {
         bc_val_fraction=0.0,
         # One episode per variant: on a CPU a planner call costs seconds, and HSP + Replan with a
         # model trained this briefly replans often (two episodes each took over 20 minutes).
+        # Residual RL of the thread skill: 100 steps of 4 environments show every part running
+        # (start states, training, checkpoints, the fine-tuned variants); a Threading step of 4
+        # environments takes about 0.4 s on 2 cores, so learning needs a GPU.
+        rl_steps=100,
+        rl_envs=4,
+        rl_batch=32,
+        rl_updates=1,
+        rl_capacity=50,
+        rl_seed_frames=40,
+        rl_pool=4,
+        rl_budget=30,
+        rl_hidden=64,
+        rl_actor_delay=10,
+        rl_std_steps=100,
+        rl_chunk=25,
+        rl_eval_every=100,
+        rl_eval_envs=4,
         eval_episodes=1,
         eval_seeds=(0,),
-        eval_batch=3,
+        eval_batch=5,
         horizon=300,  # generated Threading D0 demos take about 270 steps
         videos=1,
     ),
@@ -147,7 +210,8 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
     if bad:
         raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
     positive = ("n_source", "num_generate", "gen_batch", "max_attempts", "bc_steps", "bc_batch",
-                "eval_episodes", "eval_batch")  # fmt: skip
+                "eval_episodes", "eval_batch", "rl_steps", "rl_envs", "rl_batch", "rl_capacity",
+                "rl_pool", "rl_hidden", "rl_chunk", "rl_eval_every", "rl_eval_envs")  # fmt: skip
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
@@ -163,6 +227,16 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
         raise ValueError(f"hidden must be one or more widths >= 1, got {cfg.hidden}")
     if not cfg.variants or not cfg.eval_seeds:
         raise ValueError("variants and eval_seeds must each name at least one")
+    for key in ("rl_updates", "rl_seed_frames", "rl_budget", "rl_std_steps", "rl_actor_delay"):
+        if getattr(cfg, key) < 0:
+            raise ValueError(f"{key} must be >= 0, got {getattr(cfg, key)}")
+    for key in ("rl_alpha", "rl_std_init", "rl_std_final"):
+        if not getattr(cfg, key) >= 0:
+            raise ValueError(f"{key} must be >= 0, got {getattr(cfg, key)}")
+    if not cfg.rl_lr > 0:
+        raise ValueError(f"rl_lr must be > 0, got {cfg.rl_lr}")
+    if cfg.rl_starts not in ("hsp_replan", "hsp_priv"):
+        raise ValueError(f"rl_starts must be 'hsp_replan' or 'hsp_priv', got {cfg.rl_starts!r}")
     if cfg.horizon < 0 or cfg.videos < 0:
         raise ValueError("horizon and videos must be >= 0 (horizon 0: the task's horizon)")
     return cfg
@@ -329,12 +403,172 @@ def step_train(run: Run, task, log=print) -> None:
     bc.plot_history(run.models / "losses.png", histories)
 
 
-def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
-    """(HSP, Models) rebuilt from the run directory alone (checkpoints + source demos)."""
+def finetune_stage_ids(cfg: PipelineConfig, task) -> list[int]:
+    """Indices of the stages whose skill the finetune step trains (`rl_stages`)."""
+    names = [s.name for s in task.stages()]
+    chosen = tuple(cfg.rl_stages) or task.finetune_skills
+    if chosen == ("all",):
+        return list(range(len(names)))
+    bad = [n for n in chosen if n not in names]
+    if bad:
+        raise ValueError(f"rl_stages {bad} are not stages of {task.name} ({', '.join(names)}, "
+                         "or all)")  # fmt: skip
+    return sorted(names.index(n) for n in chosen)
+
+
+def skill_budgets(run: Run, task) -> list[int]:
+    """Per stage, the RL episode budget: `rl_budget`, or twice the stage's longest skill
+    segment in the generated data."""
+    if run.cfg.rl_budget:
+        return [run.cfg.rl_budget] * len(task.stages())
+    demos, _ = hdf5.read_demos(run.generated)
+    longest = [1] * len(task.stages())
+    for d in demos:
+        st, ph = np.asarray(d["skill_info"]["stage"]), np.asarray(d["skill_info"]["phase"])
+        for k in range(len(longest)):
+            longest[k] = max(longest[k], int(np.sum((st == k) & (ph == 1))))
+    return [2 * n for n in longest]
+
+
+def rl_configs(cfg: PipelineConfig, ncfg: nets.NetConfig):
+    """(agent, loop, fine-tuning) configs of the finetune step."""
+    agent = drq.DrQConfig(
+        cameras=ncfg.cameras, lowdim=ncfg.lowdim, hidden=cfg.rl_hidden, lr=cfg.rl_lr,
+        alpha=cfg.rl_alpha, augment_pad=4 if ncfg.cameras else 0, actor_delay=cfg.rl_actor_delay,
+    )  # fmt: skip
+    loop_cfg = rl_loop.LoopConfig(
+        num_envs=cfg.rl_envs, batch_size=cfg.rl_batch, updates_per_step=cfg.rl_updates,
+        capacity=cfg.rl_capacity, seed_frames=cfg.rl_seed_frames, std_init=cfg.rl_std_init,
+        std_final=cfg.rl_std_final, std_steps=cfg.rl_std_steps, chunk=cfg.rl_chunk,
+    )  # fmt: skip
+    ft = finetune.FinetuneConfig(steps=cfg.rl_steps, eval_every=cfg.rl_eval_every,
+                                 eval_envs=cfg.rl_eval_envs, seed=cfg.seed)  # fmt: skip
+    return agent, loop_cfg, ft
+
+
+def step_finetune(run: Run, task, devices: int | None = None, log=print) -> None:
+    """Residual RL of the chosen stages' skills, in stage order: each stage's start states
+    come from HSP rollouts (`rl_starts`) that use the stages fine-tuned before it."""
     cfg = run.cfg
-    graphdefs, states, ncfg = {}, {}, None
+    out = run.models / "residual"
+    if out.exists():
+        log(f"[finetune] {out} exists, skipped")
+        return
+    variants, seeds = list(cfg.variants), list(cfg.eval_seeds)
+    policy, rollout, batch, _, _ = _shared_rollout(
+        run, task, variants, cfg.eval_episodes, seeds, devices, None
+    )
+    models = load_models(run, policy).replace(residual=None)
+    ids = finetune_stage_ids(cfg, task)
+    names = [s.name for s in task.stages()]
+    agent_cfg, loop_cfg, ft_cfg = rl_configs(cfg, policy.net_config)
+    budgets = skill_budgets(run, task)
+    stats = []
+    for k in range(len(names)):
+        base = checkpoint.stage_model(policy.graphdefs[nets.SKILL], models.skill, k)
+        stats.append((base.in_mean[...], base.in_std[...]))
+    lowdim_size = int(stats[0][0].shape[0])
+    # Every stage starts with a zero residual (its actor's output layer is zero).
+    residuals = []
+    for k in range(len(names)):
+        agent, st = drq.make(agent_cfg, lowdim_size, jax.random.PRNGKey(cfg.seed + k), *stats[k])
+        residuals.append(drq.deployed(st))
+    policy.residual = agent
+    md = hsp_lib.mode(**hsp_lib.VARIANTS[cfg.rl_starts], finetuned=True)
+
+    def stacked():
+        return jax.tree.map(lambda *x: jnp.stack(x), *residuals)
+
+    for k in ids:
+        d = run.root / "finetune" / names[k]
+        done = d / "residual"
+        if done.exists():
+            residuals[k] = jax.tree.map(lambda x: x[0], finetune.load_residuals(done)[1])
+            log(f"[finetune] {names[k]}: {done} exists, skipped")
+            continue
+        d.mkdir(parents=True, exist_ok=True)
+        if (d / "starts.npz").exists():
+            starts = skill.load_starts(d / "starts.npz", policy)
+        else:
+            starts = skill.collect_starts(
+                rollout, models.replace(residual=stacked()), md, k, cfg.rl_pool, batch,
+                seed=cfg.seed, log=lambda s: log(f"[finetune] {s}"),
+            )  # fmt: skip
+            skill.save_starts(d / "starts.npz", starts)
+        log(f"[finetune] {names[k]}: {len(starts)} start states, budget {budgets[k]} steps, "
+            f"{cfg.rl_steps} environment steps in {cfg.rl_envs} environments")  # fmt: skip
+        env = skill.skill_env(policy, models, k, starts, budgets[k])
+        t0 = time.perf_counter()
+        _, st, history = finetune.finetune_stage(
+            env, agent_cfg, loop_cfg, dataclasses.replace(ft_cfg, seed=cfg.seed + k), d,
+            lowdim_size, *stats[k], log=lambda s, n=names[k]: log(f"[finetune] {n} {s}"),
+        )  # fmt: skip
+        residuals[k] = drq.deployed(st)
+        first, last = history[0], history[-1]
+        log(f"[finetune] {names[k]}: success {first['success']:.1%} -> {last['success']:.1%} "
+            f"({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+        one = jax.tree.map(lambda x: x[None], residuals[k])
+        _save_dir(done, lambda p, one=one: finetune.save_residuals(p, agent_cfg, lowdim_size, one))
+    meta = {"stages": [names[k] for k in ids], "starts": cfg.rl_starts}
+    _save_dir(out, lambda p: finetune.save_residuals(p, agent_cfg, lowdim_size, stacked(), meta))
+    log(f"[finetune] wrote {out}")
+
+
+def _save_dir(path: pathlib.Path, save) -> None:
+    """Write a checkpoint directory under a temporary name, then rename it."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    save(tmp)
+    tmp.rename(path)
+
+
+def load_models(run: Run, policy: hsp_lib.HSP) -> hsp_lib.Models:
+    """The run's checkpointed models for `policy` (from `load_policy`), with the fine-tuned
+    residuals (`Models.residual`, and the policy's residual agent) where the finetune step
+    wrote them."""
+    states = {k: checkpoint.load_stage_models(run.models / k)[1] for k in (nets.POSE, nets.SKILL,
+                                                                          nets.TERM)}  # fmt: skip
+    models = hsp_lib.Models(pose=states["pose"], skill=states["skill"], term=states["term"])
+    if (run.models / "residual").exists():
+        agent, stacked, _ = finetune.load_residuals(run.models / "residual")
+        policy.residual = agent
+        models = models.replace(residual=stacked)
+    return models
+
+
+# Per process, the policy and compiled rollout of a run directory and evaluation shape: the
+# finetune step collects its start states with the program that the evaluation step then runs.
+_ROLLOUTS: dict[tuple, tuple] = {}
+
+
+def _shared_rollout(run: Run, task, variants, episodes, seeds, devices, batch):
+    """(policy, rollout, batch, videos, mesh) of an evaluation of `variants` x `seeds` x
+    `episodes`, the same objects for the same run and shape within a process."""
+    cfg = run.cfg
+    mesh = parallel.make_mesh(devices)
+    jobs = len(variants) * len(seeds) * episodes
+    batch = -(-min(batch or cfg.eval_batch, jobs) // mesh.size) * mesh.size
+    videos = min(cfg.videos, episodes, batch // mesh.size // len(variants))
+    trace = videos * len(variants)
+    horizon = cfg.horizon or task.horizon
+    key = (str(run.root.resolve()), horizon, trace, mesh.size)
+    if key not in _ROLLOUTS:
+        policy, _ = load_policy(run, task)
+        rollout = evaluation.make_rollout(
+            policy, horizon, trace=trace, mesh=mesh, progress_every=max(1, horizon // 8)
+        )
+        _ROLLOUTS[key] = (policy, rollout)
+    return (*_ROLLOUTS[key], batch, videos, mesh)
+
+
+def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
+    """(HSP, Models) rebuilt from the run directory alone (checkpoints + source demos); with
+    the fine-tuned residuals (`Models.residual`) where the finetune step wrote them."""
+    cfg = run.cfg
+    graphdefs, ncfg = {}, None
     for kind in (nets.POSE, nets.SKILL, nets.TERM):
-        graphdefs[kind], states[kind], ncfg, meta = checkpoint.load_stage_models(run.models / kind)
+        graphdefs[kind], _, ncfg, meta = checkpoint.load_stage_models(run.models / kind)
         if meta["n_stages"] != len(task.stages()):
             raise ValueError(f"{run.models / kind} has {meta['n_stages']} stages, task has "
                              f"{len(task.stages())}")  # fmt: skip
@@ -342,9 +576,8 @@ def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
     cams = task.cameras if ncfg.cameras else ()
     task.env_config = dataclasses.replace(task.env_config, cameras=cams, terminate_on_success=False)
     sources = src_lib.task_sources(task, demos, cfg.seed, skill_only=True)
-    env = task.make_env()
-    policy = hsp_lib.HSP(task, env, sources, graphdefs, ncfg, hsp_config)
-    return policy, hsp_lib.Models(pose=states["pose"], skill=states["skill"], term=states["term"])
+    policy = hsp_lib.HSP(task, task.make_env(), sources, graphdefs, ncfg, hsp_config)
+    return policy, load_models(run, policy)
 
 
 def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_dir=None,
@@ -358,19 +591,17 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
         log(f"[evaluate] {out / 'results.json'} exists, skipped")
         return None
     variants = list(variants or cfg.variants)
-    policy, models = load_policy(run, task)
-    horizon = cfg.horizon or task.horizon
     episodes = episodes or cfg.eval_episodes
-    mesh = parallel.make_mesh(devices)
     seeds = list(seeds or cfg.eval_seeds)
-    jobs = len(variants) * len(seeds) * episodes
-    batch = -(-min(batch or cfg.eval_batch, jobs) // mesh.size) * mesh.size
     t0 = time.perf_counter()
-    videos = min(cfg.videos, episodes, batch // mesh.size // len(variants))
-    trace = videos * len(variants)
-    rollout = evaluation.make_rollout(
-        policy, horizon, trace=trace, mesh=mesh, progress_every=max(1, horizon // 8)
-    )
+    shared = _shared_rollout(run, task, variants, episodes, seeds, devices, batch)
+    policy, rollout, batch, videos, mesh = shared
+    models = load_models(run, policy)
+    need = [v for v in variants if v in hsp_lib.FINETUNED_VARIANTS]
+    if need and models.residual is None:
+        raise RuntimeError(f"variants {', '.join(need)} need fine-tuned skills: run the finetune "
+                           f"step first (no {run.models / 'residual'})")  # fmt: skip
+    horizon = cfg.horizon or task.horizon
     results, traces = evaluation.evaluate(
         policy, models, variants, episodes, seeds, batch, horizon,
         log=lambda s: log(f"[evaluate] {s}"), rollout=rollout, videos=videos,

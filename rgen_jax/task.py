@@ -82,6 +82,8 @@ class Task(abc.ABC):
     # `nearest_k` source demos whose reference object pose is nearest).
     source_selection: str = "random"
     nearest_k: int = 3
+    # Stages whose skill the paper fine-tunes with residual RL (its Table 6), by name.
+    finetune_skills: tuple[str, ...] = ()
 
     def __init__(
         self,

@@ -164,9 +164,12 @@ def test_identity_replay_reproduces_the_source_success(threading_source):
     replay = mimicgen.MimicGenReplay(env, ref, sources, cfg)
     episode = collect.make_episode_fn(task, env, policy=(replay.init, replay.step))
     records, success, unstable = jax.device_get(episode(keys))
-    assert success[0].any() and not unstable[0].any()
-    # It follows the source closely until the source ended.
+    # Stable for as long as the source lasts, and successful. (Holding the threaded needle
+    # still after the source's last action can blow up, on some CPUs within 30 steps: the
+    # held-needle instability that docs/benchmarks.md describes, not the replay's.)
     n = len(demos[0]["actions"])
+    assert success[0, :n].any() and not unstable[0, :n].any()
+    # It follows the source closely until the source ended.
     err = np.linalg.norm(
         records["datagen_info"]["eef_pose"][0, :n, :3, 3]
         - demos[0]["datagen_info"]["eef_pose"][:, :3, 3],

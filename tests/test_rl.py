@@ -190,3 +190,38 @@ def test_killed_finetuning_resumes_from_its_checkpoint(tmp_path):
     assert int(ls.env_steps) == 4 * per_chunk
     assert int(ls.replay.count) == lc.capacity and int(ls.replay.ptr) == 4 * lc.chunk % lc.capacity
     assert (tmp_path / "killed" / "curves.png").exists()
+
+
+def test_image_agent_updates_and_starts_at_zero():
+    """Image observations: the conv encoder (random-shift augmented in the update) feeds a
+    critic and a zero residual; one update moves the critic and the encoder, not yet the
+    actor (its burn-in)."""
+    cfg = drq.DrQConfig(cameras=("cam",), lowdim=("pos",), image_size=(20, 20), channels=4,
+                        hidden=16, feature_dim=8, actor_delay=1)  # fmt: skip
+    agent, st = drq.make(cfg, 3, jax.random.PRNGKey(0))
+    n = 8
+    rng = np.random.default_rng(0)
+    obs = {"cam": jnp.asarray(rng.integers(0, 255, (n, 20, 20, 3)), jnp.uint8),
+           "pos": jnp.asarray(rng.normal(size=(n, 3)), jnp.float32)}  # fmt: skip
+    base = jnp.asarray(rng.uniform(-1, 1, (n, 7)), jnp.float32)
+    res = jax.vmap(lambda o, b: agent.residual(st, o, b))(obs, base)
+    assert res.shape == (n, 7) and np.all(np.asarray(res) == 0.0)
+    batch = {
+        "obs": obs,
+        "next_obs": obs,
+        "base_action": base,
+        "next_base_action": base,
+        "residual": jnp.zeros((n, 7)),
+        "reward": jnp.ones(n),
+        "discount": jnp.zeros(n),
+    }
+    st1, metrics = jax.jit(agent.update)(st, batch, jax.random.PRNGKey(1), jnp.asarray(0.1))
+
+    def moved(a, b):
+        pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+        return any(not np.array_equal(x, y) for x, y in pairs)
+
+    assert moved(st.critic, st1.critic) and moved(st.encoder, st1.encoder)
+    assert not moved(st.actor, st1.actor) and float(metrics["actor_loss"]) == 0.0
+    st2, _ = jax.jit(agent.update)(st1, batch, jax.random.PRNGKey(2), jnp.asarray(0.1))
+    assert moved(st1.actor, st2.actor)  # after the burn-in the actor learns

@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -45,6 +46,11 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
         "models/term",
         "models/history.json",
         "models/losses.png",
+        "models/residual",
+        "finetune/thread/starts.npz",
+        "finetune/thread/history.json",
+        "finetune/thread/curves.png",
+        "finetune/thread/residual",
         "eval/results.md",
         "eval/results.csv",
         "eval/results.json",
@@ -52,12 +58,17 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
         assert (root / rel).exists(), rel
     assert list((root / "eval" / "videos").glob("*.gif"))
     res = json.loads((root / "eval" / "results.json").read_text())["results"]
-    assert set(res) == {"hsp_priv", "hsp", "hsp_replan"}
+    assert set(res) == {"hsp_priv", "hsp", "hsp_replan", "reinforcegen_priv", "reinforcegen"}
     for r in res.values():
         assert 0.0 <= r["success"] <= 1.0 and r["episodes"] == 1
         assert r["plans_per_episode"] >= 1.0  # every episode planned its first connect segment
     history = json.loads((root / "models" / "history.json").read_text())
     assert {"pose/grasp_needle", "skill/thread", "term/thread"} <= set(history)
+    # Residual RL of the thread skill (the paper's Table 6): the base row, then the end.
+    rl = json.loads((root / "finetune" / "thread" / "history.json").read_text())
+    assert [r["env_steps"] for r in rl] == [0, 100] and rl[0]["residual_norm"] == 0.0
+    assert {"success", "q", "critic_loss", "steps_per_s"} <= set(rl[-1])
+    assert not (root / "finetune" / "grasp_needle").exists()
     # Every attempt's plan either succeeded or failed for exactly one recorded reason.
     stats = json.loads((root / "generated.stats.json").read_text())
     for stage, ok in stats["plan_success"].items():
@@ -115,7 +126,7 @@ def test_second_run_skips_finished_steps_and_checkpoints_reload(smoke_run, capsy
     before = {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()}
     assert train.main([*SMOKE, "--run", str(smoke_run)]) == 0
     out = capsys.readouterr().out
-    for step in ("source", "generate", "train", "evaluate"):
+    for step in ("source", "generate", "train", "finetune", "evaluate"):
         assert f"[{step}]" in out and "skipped" in out.split(f"[{step}]")[1].split("\n")[0]
     after = {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()}
     assert before == after
@@ -154,6 +165,10 @@ def test_evaluate_cli_checks_its_input(smoke_run, tmp_path, capsys):
     (bare / "config.json").write_text((smoke_run / "config.json").read_text())
     assert evaluate.main(["--run", str(bare), "--out", str(out)]) == 2
     assert "run train.py first" in capsys.readouterr().err
+    for kind in ("pose", "skill", "term"):  # models, but no fine-tuned skills
+        shutil.copytree(smoke_run / "models" / kind, bare / "models" / kind)
+    assert evaluate.main(["--run", str(bare), "--variants", "reinforcegen", "--out", str(out)]) == 2
+    assert "finetune step first" in capsys.readouterr().err
     assert not out.exists()
 
 
@@ -179,12 +194,17 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
                              ("hidden=0", "hidden must be"),
                              ("action_noise=-0.1", "action_noise must be >= 0"),
                              ("bc_obs_noise=-1", "bc_obs_noise must be >= 0"),
-                             ("bc_val_fraction=1", "bc_val_fraction must be in")]:  # fmt: skip
+                             ("bc_val_fraction=1", "bc_val_fraction must be in"),
+                             ("rl_envs=0", "rl_envs must be >= 1"),
+                             ("rl_lr=0", "rl_lr must be > 0"),
+                             ("rl_alpha=-1", "rl_alpha must be >= 0"),
+                             ("rl_starts=hsp", "rl_starts must be"),
+                             ("rl_stages=thread,weave", "not stages of threading")]:  # fmt: skip
         assert train.main(["--task", "threading", "--set", setting, "--run", str(run)]) == 2
         assert message in capsys.readouterr().err, setting
     # A step run alone without what the step before it leaves is one error line.
     for steps, missing in [("evaluate", "models"), ("train", "generated.hdf5"),
-                           ("generate", "source.hdf5")]:  # fmt: skip
+                           ("generate", "source.hdf5"), ("finetune", "models")]:  # fmt: skip
         argv = ["--task", "threading", "--preset", "smoke", "--run", str(run), "--steps", steps]
         assert train.main(argv) == 2
         err = capsys.readouterr().err

@@ -44,23 +44,24 @@ def make_rollout(
     first `trace` environments and the first device's are returned (global envs 0..trace-1),
     so the per-device batch must hold at least `trace` environments."""
 
-    def fn(models, md, keys):
-        return policy.rollout(models, md, keys, horizon, trace, progress_every)
+    def fn(models, md, keys, capture):
+        return policy.rollout(models, md, keys, horizon, trace, progress_every, capture)
 
-    run = parallel.data_parallel(fn, mesh, (None, 0, 0), (0, 1 if trace else None))
-    if mesh is None or mesh.size == 1 or not trace:
-        return run
+    run = parallel.data_parallel(fn, mesh, (None, 0, 0, None), (0, 1 if trace else None, 0))
 
-    def first_traces(models, md, keys):
+    def rollout(models, md, keys, capture=-1):
+        capture = jnp.asarray(capture, jnp.int32)
+        if mesh is None or mesh.size == 1 or not trace:
+            return run(models, md, keys, capture)
         if keys.shape[0] // mesh.size < trace:
             raise ValueError(
                 f"{trace} video traces need at least {trace} episodes per device "
                 f"(batch {keys.shape[0]} over {mesh.size} devices)"
             )
-        h, qpos = run(models, md, keys)
-        return h, qpos[:, :trace]
+        h, qpos, starts = run(models, md, keys, capture)
+        return h, qpos[:, :trace], starts
 
-    return first_traces
+    return rollout
 
 
 def episode_keys(seed: int, start: int, n: int) -> jax.Array:
@@ -114,7 +115,7 @@ def evaluate(
             for f in hsp_lib.MODE_FLAGS
         ))  # fmt: skip
         t0 = time.perf_counter()
-        h, qpos = jax.device_get(rollout(models, md, keys))
+        h, qpos, _ = jax.device_get(rollout(models, md, keys))
         wall += time.perf_counter() - t0
         if start == 0 and qpos is not None:
             for k, v in enumerate(variants):

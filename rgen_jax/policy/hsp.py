@@ -405,11 +405,16 @@ class HSP:
         horizon: int,
         trace: int = 0,
         progress_every: int = 0,
-    ) -> tuple[HSPState, jax.Array | None]:
+        capture: jax.Array | int = -1,
+    ):
         """Episodes from fresh resets for `keys` (B, 2) under `md` (one variant, or one per
-        environment); returns the final policy states and, for the first `trace` environments,
-        qpos per step (T, trace, nq) for videos. With `progress_every` > 0 the host prints the
-        step and the successes so far every that many steps (a batch can run for minutes)."""
+        environment). Returns the final policy states; for the first `trace` environments, qpos
+        per step (T, trace, nq) for videos (None without); and, per environment, the state at the
+        first step of stage `capture`'s skill phase: (env state (B,), policy state (B,), found
+        (B,) bool), found False where the episode never got there stably (`capture` is traced,
+        so collecting a stage's start states and evaluating run one compiled program; -1: none).
+        With `progress_every` > 0 the host prints the step and the successes so far every that
+        many steps (a batch can run for minutes)."""
 
         def reset(key):
             k_env, k_h = jax.random.split(key)
@@ -417,19 +422,35 @@ class HSP:
             return s, self.init(k_h, s)
 
         s, h = jax.vmap(reset)(keys)
+        found = jnp.zeros(keys.shape[0], bool)
 
         def body(carry, t):
-            h, s = self.step(models, md, *carry)
+            h, s, found, keep_s, keep_h = carry
+            h2, s2 = self.step(models, md, h, s)
+            new = (
+                ~found
+                & (h.phase == CONNECT)
+                & (h2.phase == SKILL)
+                & (h2.stage == capture)
+                & ~h2.unstable
+            )
+            keep_s, keep_h = _select(new, (s2, h2), (keep_s, keep_h))
             if progress_every:
                 jax.lax.cond(
                     (t + 1) % progress_every == 0,
-                    lambda: jax.debug.callback(_print_progress, t + 1, h.success, horizon=horizon),
+                    lambda: jax.debug.callback(_print_progress, t + 1, h2.success, horizon=horizon),
                     lambda: None,
                 )
-            return (h, s), (s.data.qpos[:trace] if trace else None)
+            return (h2, s2, found | new, keep_s, keep_h), (s2.data.qpos[:trace] if trace else None)
 
-        (h, _), qpos = jax.lax.scan(body, (h, s), jnp.arange(horizon))
-        return h, qpos
+        carry = (h, s, found, s, h)
+        (h, _, found, keep_s, keep_h), qpos = jax.lax.scan(body, carry, jnp.arange(horizon))
+        return h, qpos, (keep_s, keep_h, found)
+
+
+def _select(mask: jax.Array, a, b):
+    """Per-environment select of two batched pytrees by a (B,) mask."""
+    return jax.tree.map(lambda x, y: jnp.where(mask.reshape(-1, *[1] * (x.ndim - 1)), x, y), a, b)
 
 
 def chunk_lanes(

@@ -55,20 +55,28 @@ def _manager(path: pathlib.Path) -> ocp.CheckpointManager:
     )
 
 
+def _nonempty(tree) -> dict:
+    """The tree's leaves that hold data, by leaf index (orbax refuses zero-size arrays, such
+    as MJX's activation state in a scene without actuator dynamics)."""
+    return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if x.size}
+
+
 def save_state(path: pathlib.Path, ls: loop_lib.LoopState, history: list[dict]) -> None:
     """Checkpoint the training state and the history (step = environment steps)."""
     with _manager(path) as mgr:
         mgr.save(
             int(ls.env_steps),
             args=ocp.args.Composite(
-                state=ocp.args.StandardSave(ls), history=ocp.args.JsonSave({"rows": history})
+                state=ocp.args.StandardSave(_nonempty(ls)),
+                history=ocp.args.JsonSave({"rows": history}),
             ),
         )
         mgr.wait_until_finished()
 
 
 def restore_state(path: pathlib.Path, abstract: loop_lib.LoopState):
-    """(state, history) of the latest checkpoint at `path`, or None if there is none."""
+    """(state, history) of the latest checkpoint at `path`, or None if there is none;
+    `abstract` is the state's shape (`jax.eval_shape` of `Trainer.init`)."""
     if not path.exists():
         return None
     with _manager(path) as mgr:
@@ -78,10 +86,15 @@ def restore_state(path: pathlib.Path, abstract: loop_lib.LoopState):
         out = mgr.restore(
             step,
             args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(abstract), history=ocp.args.JsonRestore()
+                state=ocp.args.StandardRestore(_nonempty(abstract)),
+                history=ocp.args.JsonRestore(),
             ),
         )
-    return out["state"], out["history"]["rows"]
+    leaves, treedef = jax.tree.flatten(abstract)
+    saved = out["state"]
+    full = [saved[str(i)] if x.size else jax.numpy.zeros(x.shape, x.dtype)
+            for i, x in enumerate(leaves)]  # fmt: skip
+    return jax.tree.unflatten(treedef, full), out["history"]["rows"]
 
 
 def finetune_stage(
@@ -194,3 +207,49 @@ def plot_history(path: str | pathlib.Path, history: list[dict]) -> pathlib.Path:
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
+
+
+# -- Deployed residuals --------------------------------------------------------------------------
+
+
+def save_residuals(
+    path, agent_config: drq_lib.DrQConfig, lowdim_size: int, stacked, meta: dict | None = None
+) -> None:
+    """Save K stages' deployed residuals (`drq.Deployed` stacked on axis 0) at `path`, with the
+    agent's config, so that `load_residuals` rebuilds them alone."""
+    path = pathlib.Path(path)
+    info = {
+        "agent_config": dataclasses.asdict(agent_config),
+        "lowdim_size": lowdim_size,
+        "n_stages": int(jax.tree.leaves(stacked)[0].shape[0]),
+        **(meta or {}),
+    }
+    with _manager(path) as mgr:
+        mgr.save(
+            0,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(stacked), meta=ocp.args.JsonSave(info)
+            ),
+        )
+        mgr.wait_until_finished()
+
+
+def load_residuals(path) -> tuple[drq_lib.DrQ, drq_lib.Deployed, dict]:
+    """(agent, stacked deployed residuals (K, ...), metadata) from `save_residuals`."""
+    path = pathlib.Path(path)
+    with _manager(path) as mgr:
+        step = mgr.latest_step()
+        if step is None:
+            raise FileNotFoundError(f"no finished residual checkpoint in {path}")
+        meta = mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        raw = meta["agent_config"]
+        cfg = drq_lib.DrQConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                   for k, v in raw.items()})  # fmt: skip
+        agent, state = drq_lib.make(cfg, meta["lowdim_size"], jax.random.PRNGKey(0))
+        one = drq_lib.deployed(state)
+        k = meta["n_stages"]
+        target = jax.tree.map(lambda x: jax.ShapeDtypeStruct((k, *x.shape), x.dtype), one)
+        stacked = mgr.restore(
+            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))
+        )["state"]
+    return agent, stacked, meta

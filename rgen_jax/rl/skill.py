@@ -4,7 +4,8 @@ The reset distribution is the paper's (section 4.2): the states in which the hyb
 control to stage k's skill, i.e. after the earlier stages (their base or already fine-tuned
 skills) and stage k's connect segment to the predicted initiation pose. `collect_starts` runs
 batched HSP rollouts and keeps, per environment, the state at the first step of stage k's
-skill phase (full simulator state and the HSP state). An episode of `skill_env` starts from
+skill phase (full simulator state and the HSP state), with the rollout program that evaluates
+the policy (`HSP.rollout`'s `capture`). An episode of `skill_env` starts from
 one of them, drawn uniformly, runs the skill through the OSC controller and ends when the
 stage's hand-crafted termination holds (the task's success for the last stage), when the
 simulation goes unstable, or after `budget` steps.
@@ -37,81 +38,30 @@ class Starts:
         return int(self.hsp.stage.shape[0])
 
 
-def _select(mask, a, b):
-    return jax.tree.map(lambda x, y: jnp.where(mask.reshape(-1, *[1] * (x.ndim - 1)), x, y), a, b)
-
-
-def make_collect(policy: hsp_lib.HSP, stage: int, horizon: int):
-    """jit of (models, mode, keys (B, 2)) -> (Starts (B,), found (B,) bool): HSP rollouts
-    from fresh resets, each kept at the first step of stage `stage`'s skill phase (`found`
-    False where an episode never got there in `horizon` steps, or went unstable first). The
-    loop stops once no environment can still get there."""
-
-    def run(models, md, keys):
-        def reset(key):
-            k_env, k_h = jax.random.split(key)
-            s = policy.env.reset(k_env)
-            return s, policy.init(k_h, s)
-
-        s, h = jax.vmap(reset)(keys)
-        n = keys.shape[0]
-
-        def waiting(h, found):
-            return ~found & (h.stage <= stage) & (h.phase != hsp_lib.DONE) & ~h.unstable
-
-        def cond(c):
-            t, h, _, found, _, _ = c
-            return (t < horizon) & jnp.any(waiting(h, found))
-
-        def body(c):
-            t, h, s, found, keep_s, keep_h = c
-            h2, s2 = policy.step(models, md, h, s)
-            new = (
-                ~found
-                & (h.phase == hsp_lib.CONNECT)
-                & (h2.phase == hsp_lib.SKILL)
-                & (h2.stage == stage)
-                & ~h2.unstable
-            )
-            return (
-                t + 1,
-                h2,
-                s2,
-                found | new,
-                _select(new, s2, keep_s),
-                _select(new, h2, keep_h),
-            )
-
-        c = (jnp.zeros((), jnp.int32), h, s, jnp.zeros(n, bool), s, h)
-        _, _, _, found, keep_s, keep_h = jax.lax.while_loop(cond, body, c)
-        return Starts(env=keep_s, hsp=keep_h), found
-
-    return jax.jit(run)
-
-
 def collect_starts(
-    policy: hsp_lib.HSP,
+    rollout,
     models: hsp_lib.Models,
     md: hsp_lib.Mode,
     stage: int,
     num: int,
     batch: int,
-    horizon: int,
     seed: int = 0,
     max_batches: int = 50,
     log=print,
 ) -> Starts:
-    """At least `num` start states of stage `stage` from batched HSP rollouts under `md`
-    (one variant), `batch` episodes per call; the first `num` found are returned."""
-    collect = make_collect(policy, stage, horizon)
+    """At least `num` start states of stage `stage` from batched HSP rollouts, `batch`
+    episodes per call of `rollout` (`evaluation.make_rollout`, the same compiled program that
+    evaluates the policy) under `md` (one variant's flags, given to every environment); the
+    first `num` found are returned."""
+    per_env = jax.tree.map(lambda x: jnp.full((batch,), x), md)
     kept, total, tried = [], 0, 0
     for i in range(max_batches):
         keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), i), batch)
-        starts, found = jax.device_get(collect(models, md, keys))
+        _, _, (env_s, hsp_s, found) = jax.device_get(rollout(models, per_env, keys, stage))
         found = np.asarray(found)
         tried += batch
         if found.any():
-            kept.append(jax.tree.map(lambda x, f=found: np.asarray(x)[f], starts))
+            kept.append(jax.tree.map(lambda x, f=found: np.asarray(x)[f], Starts(env_s, hsp_s)))
             total += int(found.sum())
         log(f"starts of stage {stage}: {total} of {tried} episodes reached it")
         if total >= num:
@@ -165,3 +115,34 @@ def skill_env(
         base_action=base_skill(policy, models.skill, stage),
         budget=budget,
     )
+
+
+def _abstract_start(policy: hsp_lib.HSP) -> Starts:
+    def one(key):
+        s = policy.env.reset(key)
+        return Starts(env=s, hsp=policy.init(key, s))
+
+    return jax.eval_shape(one, jax.random.PRNGKey(0))
+
+
+def save_starts(path, starts: Starts) -> None:
+    """Write start states to an .npz (via a temporary name), leaves in tree order."""
+    import pathlib  # noqa: PLC0415
+
+    path = pathlib.Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, *[np.asarray(x) for x in jax.tree.leaves(starts)])
+    tmp.replace(path)
+
+
+def load_starts(path, policy: hsp_lib.HSP) -> Starts:
+    """Start states saved by `save_starts` for `policy`'s environment."""
+    treedef = jax.tree.structure(_abstract_start(policy))
+    with np.load(path) as f:
+        leaves = [jnp.asarray(f[f"arr_{i}"]) for i in range(len(f.files))]
+    if len(leaves) != treedef.num_leaves:
+        raise ValueError(
+            f"{path}: {len(leaves)} arrays, the environment's state has {treedef.num_leaves}: "
+            "it was saved for another task or settings"
+        )
+    return jax.tree.unflatten(treedef, leaves)

@@ -73,6 +73,7 @@ class Coffee(Task):
     )
     placed = ("coffee_machine_root", "coffee_pod")  # robosuite's sampling order
     horizon = 400
+    finetune_skills = ("insert_close",)  # the paper's Table 6
 
     def resolve(self, model: mujoco.MjModel) -> None:
         self.pod_body = model.body("coffee_pod").id

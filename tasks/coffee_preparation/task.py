@@ -113,6 +113,7 @@ class CoffeePreparation(Task):
     )
     placed = (None, "coffee_machine_root", "mug")  # robosuite's order; the pod goes in the drawer
     horizon = 800
+    finetune_skills = ("place_mug_open_lid", "open_drawer", "grasp_pod", "insert_close")  # the paper's Table 6
 
     def resolve(self, model: mujoco.MjModel) -> None:
         self.mug_body = model.body("mug").id

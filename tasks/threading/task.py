@@ -40,6 +40,7 @@ class Threading(Task):
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = ("needle_obj", "tripod_obj")
     horizon = 400
+    finetune_skills = ("thread",)  # the paper's Table 6
     cameras = ("agentview", "robot0_eye_in_hand", "sideview")
 
     def resolve(self, model: mujoco.MjModel) -> None:

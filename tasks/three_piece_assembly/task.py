@@ -66,6 +66,7 @@ class ThreePieceAssembly(Task):
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = ("base", "piece_1", "piece_2")
     horizon = 500
+    finetune_skills = ("insert_1", "place_2")  # the paper's Table 6
     cameras = ("agentview", "robot0_eye_in_hand")
 
     def resolve(self, model: mujoco.MjModel) -> None:
