@@ -1,5 +1,6 @@
 """One JSON line for a Table 1 run (bench/table1.sh): generation statistics, the final
-validation metrics of every behaviour-cloned model, the evaluation table and its metadata.
+validation metrics of every behaviour-cloned model, each fine-tuned stage's RL figures before
+and after, the evaluation table and its metadata.
 
 python bench/table1_summary.py RUN_DIR EVAL_DIR [--log LOG] >> summary.jsonl
 """
@@ -29,6 +30,13 @@ def main(argv=None):
             name: records[-1] if records else {}
             for name, records in json.loads(hist.read_text()).items()
         }
+    # Per fine-tuned stage the RL history's first row (the base policy) and last row.
+    ft = {}
+    for d in sorted((run / "finetune").glob("*")):
+        if (d / "history.json").exists():
+            ft[d.name] = json.loads((d / "history.json").read_text())
+    if ft:
+        row["finetune"] = {name: {"before": h[0], "after": h[-1]} for name, h in ft.items() if h}
     if args.log and pathlib.Path(args.log).exists():
         text = pathlib.Path(args.log).read_text()
         times = re.findall(r"\[train\] (\S+): ([\d.]+) s$", text, re.M)

@@ -165,6 +165,9 @@ PRESETS = {
         rl_capacity=50,
         rl_seed_frames=40,
         rl_pool=4,
+        # The teacher plans the connect (one plan per stage): the learned predictor of so few
+        # demos replans at most steps, seconds each on a CPU.
+        rl_starts="hsp_priv",
         rl_budget=30,
         rl_hidden=64,
         rl_actor_delay=10,

@@ -20,8 +20,11 @@ from rgen_jax.policy import checkpoint
 from rgen_jax.policy import networks as nets
 
 # One generated demo keeps the CPU run short: generation stops after its first batch of four
-# attempts, which at D0 with this seed all succeed.
-SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1"]
+# attempts, which at D0 with this seed all succeed. The evaluation runs the teacher's variants
+# (one plan per stage): the learned predictor of one demo replans at most steps, seconds each on
+# a CPU (replanning has its own tests in test_hsp.py).
+SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1",
+         "--set", "variants=hsp_priv,reinforcegen_priv"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +61,7 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
         assert (root / rel).exists(), rel
     assert list((root / "eval" / "videos").glob("*.gif"))
     res = json.loads((root / "eval" / "results.json").read_text())["results"]
-    assert set(res) == {"hsp_priv", "hsp", "hsp_replan", "reinforcegen_priv", "reinforcegen"}
+    assert set(res) == {"hsp_priv", "reinforcegen_priv"}
     for r in res.values():
         assert 0.0 <= r["success"] <= 1.0 and r["episodes"] == 1
         assert r["plans_per_episode"] >= 1.0  # every episode planned its first connect segment
@@ -93,7 +96,8 @@ def test_table1_summary_reads_a_finished_run(smoke_run):
     history = json.loads((smoke_run / "models" / "history.json").read_text())
     assert row["bc_final"] == {name: records[-1] for name, records in history.items()}
     assert row["bc_wall_s"] == {"pose/grasp_needle": 2.5, "skill/thread": 1.0}
-    assert set(row["results"]) == {"hsp_priv", "hsp", "hsp_replan"}
+    assert set(row["results"]) == {"hsp_priv", "reinforcegen_priv"}
+    assert row["finetune"]["thread"]["before"]["env_steps"] == 0
     assert row["generate"] == json.loads((smoke_run / "generated.stats.json").read_text())
 
 
