@@ -70,7 +70,9 @@ class PipelineConfig:
     rl_envs: environments stepped together.
     rl_batch: samples per gradient update (paper: 256).
     rl_updates: gradient updates per iteration of `rl_envs` environment steps.
-    rl_capacity: replay slots per environment (total transitions: rl_capacity * rl_envs).
+    rl_capacity: replay slots per environment (total transitions: rl_capacity * rl_envs; with
+      image observations each holds two observations, 2 x 21 KB per 84x84 camera, so 200 slots
+      of 1024 environments with Threading's three cameras take 26 GB).
     rl_seed_frames: environment steps before the first update (paper: 4000).
     rl_pool: start states collected per stage.
     rl_budget: step budget of a skill episode (0: twice the stage's longest generated skill).
@@ -110,7 +112,7 @@ class PipelineConfig:
     rl_envs: int = 1024
     rl_batch: int = 256
     rl_updates: int = 8
-    rl_capacity: int = 1000
+    rl_capacity: int = 200
     rl_seed_frames: int = 4000
     rl_pool: int = 2048
     rl_budget: int = 0

@@ -9,7 +9,7 @@ directory holds:
 
   <dir>/starts.npz          the start states (saved before training; reused on resume)
   <dir>/state/              orbax checkpoint of the training state (latest only)
-  <dir>/history.json        one row per evaluation (success, reward, Q, residual norm, ...)
+  <dir>/history.json        one row per evaluation (success, return, Q, residual norm, ...)
   <dir>/curves.png          those rows against environment steps
 """
 
@@ -158,6 +158,7 @@ def finetune_stage(
             recent = {
                 "train_success": float(sums["successes"]) / n,
                 "train_failure": float(sums["failures"]) / n,
+                "return": float(sums["returns"]) / n,
                 "reward": float(sums["reward"]) / chunks,
                 "q": float(sums["q"]) / chunks,
                 "critic_loss": float(sums["critic_loss"]) / chunks,
@@ -180,7 +181,8 @@ def finetune_stage(
 
 
 def plot_history(path: str | pathlib.Path, history: list[dict]) -> pathlib.Path:
-    """Success (evaluation and training), reward, Q and residual norm against env steps."""
+    """Success (evaluation and training), episode return, Q and residual norm against env
+    steps."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
@@ -189,7 +191,7 @@ def plot_history(path: str | pathlib.Path, history: list[dict]) -> pathlib.Path:
     steps = np.asarray([r["env_steps"] for r in history])
     panels = (
         ("success", ("success", "train_success")),
-        ("reward per step", ("reward",)),
+        ("episode return", ("return",)),
         ("Q", ("q",)),
         ("residual norm", ("residual_norm", "explore_residual_norm")),
     )

@@ -90,6 +90,7 @@ class LoopState:
       obs: (N,) current observations.
       base: (N, A) base actions of `obs`.
       t: (N,) int32 steps into each episode.
+      ret: (N,) return of each episode so far (undiscounted, penalty included).
       env_steps: () int32 environment steps taken (all environments).
       rng: PRNG key.
     """
@@ -100,6 +101,7 @@ class LoopState:
     obs: dict
     base: jax.Array
     t: jax.Array
+    ret: jax.Array
     env_steps: jax.Array
     rng: jax.Array
 
@@ -161,6 +163,7 @@ class Trainer:
             obs=obs,
             base=base,
             t=jnp.zeros(n, jnp.int32),
+            ret=jnp.zeros(n),
             env_steps=jnp.zeros((), jnp.int32),
             rng=rng,
         )
@@ -228,10 +231,12 @@ class Trainer:
             agent_state, metrics = jax.lax.cond(ready, updates, lambda st: (st, blank), ls.agent)
         else:
             agent_state, metrics = ls.agent, blank
+        ret = ls.ret + reward
         metrics = dict(
             metrics,
             updated=ready.astype(jnp.float32),
             episodes=jnp.sum(done).astype(jnp.float32),
+            returns=jnp.sum(jnp.where(done, ret, 0.0)),
             successes=jnp.sum(success).astype(jnp.float32),
             failures=jnp.sum(failed).astype(jnp.float32),
             reward=jnp.mean(reward),
@@ -245,6 +250,7 @@ class Trainer:
             obs=obs,
             base=base,
             t=jnp.where(done, 0, t),
+            ret=jnp.where(done, 0.0, ret),
             env_steps=env_steps,
             rng=rng,
         )
@@ -253,7 +259,8 @@ class Trainer:
     def _chunk(self, ls: LoopState) -> tuple[LoopState, dict]:
         """`config.chunk` iterations; metrics summed (counts) or averaged over the chunk."""
         ls, m = jax.lax.scan(self._iteration, ls, None, length=self.config.chunk)
-        sums = {k: jnp.sum(m[k]) for k in ("episodes", "successes", "failures", "updated")}
+        counts = ("episodes", "successes", "failures", "updated", "returns")
+        sums = {k: jnp.sum(m[k]) for k in counts}
         upd = jnp.maximum(sums["updated"], 1.0)
         means = {k: jnp.sum(m[k]) / upd for k in ("critic_loss", "actor_loss", "q", "target_q")}
         rest = {k: jnp.mean(m[k]) for k in ("reward", "residual_norm", "std")}
