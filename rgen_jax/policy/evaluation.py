@@ -51,7 +51,13 @@ def make_rollout(
 
     def rollout(models, md, keys, capture=-1):
         capture = jnp.asarray(capture, jnp.int32)
-        if mesh is None or mesh.size == 1 or not trace:
+        if mesh is None or mesh.size == 1:
+            # Committed inputs on one device, always: jit compiles again for an argument whose
+            # placement differs from the last call's (restored checkpoints are committed,
+            # freshly computed arrays are not), minutes for this program on a CPU.
+            models, md, keys = jax.device_put((models, md, keys), jax.devices()[0])
+            return run(models, md, keys, capture)
+        if not trace:
             return run(models, md, keys, capture)
         if keys.shape[0] // mesh.size < trace:
             raise ValueError(

@@ -130,7 +130,17 @@ class Trainer:
         config.validate()
         self.env, self.agent, self.config = env, agent, config
         self.run_chunk = jax.jit(self._chunk, donate_argnums=0)
-        self.evaluate = jax.jit(self._evaluate, static_argnames=("num_envs", "residual"))
+        self._evaluate_jit = jax.jit(self._evaluate, static_argnames=("num_envs", "residual"))
+
+    def evaluate(
+        self, agent_state: drq_lib.AgentState, rng: jax.Array, num_envs: int, residual: bool
+    ) -> dict:
+        """`_evaluate`, jitted. The agent state is committed to the device first, so that one
+        compiled program serves a fresh state (parts restored from checkpoints, committed) and
+        a trained one (outputs of `run_chunk`, not committed): jit compiles again for an
+        argument placed differently from the last call's."""
+        agent_state = jax.device_put(agent_state, jax.devices()[0])
+        return self._evaluate_jit(agent_state, rng, num_envs=num_envs, residual=residual)
 
     def _reset_batch(self, rng: jax.Array, n: int):
         s = jax.vmap(self.env.reset)(jax.random.split(rng, n))
