@@ -66,34 +66,42 @@ def head_size(kind: str, cfg: NetConfig) -> int:
     raise ValueError(f"unknown head {kind!r}; choose from {POSE}, {SKILL}, {TERM}")
 
 
+def drq_convs(channels: int, rngs: nnx.Rngs) -> nnx.List:
+    """DrQ-v2's conv stack: 4 conv 3x3 (stride 2, 1, 1, 1), `channels` filters, no padding."""
+    return nnx.List(
+        [
+            nnx.Conv(3 if i == 0 else channels, channels, (3, 3), strides=2 if i == 0 else 1,
+                     padding="VALID", rngs=rngs)
+            for i in range(4)
+        ]
+    )  # fmt: skip
+
+
+def drq_conv_size(image_size: tuple[int, int], channels: int) -> int:
+    """Flattened output size of `drq_convs` on (H, W) images."""
+    h, w = image_size
+    return ((h - 3) // 2 + 1 - 6) * ((w - 3) // 2 + 1 - 6) * channels
+
+
+def apply_convs(convs: nnx.List, image: jax.Array) -> jax.Array:
+    """A uint8 (H, W, 3) image through `drq_convs` (ReLU after each), flattened."""
+    x = image.astype(jnp.float32) / 255.0 - 0.5
+    for conv in convs:
+        x = jax.nn.relu(conv(x))
+    return x.reshape(-1)
+
+
 class ConvEncoder(nnx.Module):
     """DrQ-v2 encoder: 4 conv 3x3 (stride 2, 1, 1, 1) + ReLU, then linear, LayerNorm, tanh."""
 
     def __init__(self, cfg: NetConfig, rngs: nnx.Rngs):
-        c = cfg.channels
-        self.convs = nnx.List(
-            [
-                nnx.Conv(
-                    3 if i == 0 else c,
-                    c,
-                    (3, 3),
-                    strides=2 if i == 0 else 1,
-                    padding="VALID",
-                    rngs=rngs,
-                )
-                for i in range(4)
-            ]
-        )
-        h, w = cfg.image_size
-        h, w = (h - 3) // 2 + 1 - 6, (w - 3) // 2 + 1 - 6
-        self.proj = nnx.Linear(h * w * c, cfg.feature_dim, rngs=rngs)
+        self.convs = drq_convs(cfg.channels, rngs)
+        size = drq_conv_size(cfg.image_size, cfg.channels)
+        self.proj = nnx.Linear(size, cfg.feature_dim, rngs=rngs)
         self.norm = nnx.LayerNorm(cfg.feature_dim, rngs=rngs)
 
     def __call__(self, image: jax.Array) -> jax.Array:
-        x = image.astype(jnp.float32) / 255.0 - 0.5
-        for conv in self.convs:
-            x = jax.nn.relu(conv(x))
-        return jnp.tanh(self.norm(self.proj(x.reshape(-1))))
+        return jnp.tanh(self.norm(self.proj(apply_convs(self.convs, image))))
 
 
 class HSPNet(nnx.Module):

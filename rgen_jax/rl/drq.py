@@ -77,39 +77,17 @@ class Encoder(nnx.Module):
 
     def __init__(self, cfg: DrQConfig, lowdim_size: int, rngs: nnx.Rngs):
         self.cfg = cfg
-        c = cfg.channels
-        self.convs = nnx.List(
-            [
-                nnx.List(
-                    [
-                        nnx.Conv(
-                            3 if i == 0 else c,
-                            c,
-                            (3, 3),
-                            strides=2 if i == 0 else 1,
-                            padding="VALID",
-                            rngs=rngs,
-                        )
-                        for i in range(4)
-                    ]
-                )  # fmt: skip
-                for _ in cfg.cameras
-            ]
-        )
+        self.convs = nnx.List([nets.drq_convs(cfg.channels, rngs) for _ in cfg.cameras])
         self.in_mean = nets.Stat(jnp.zeros(lowdim_size))
         self.in_std = nets.Stat(jnp.ones(lowdim_size))
-        h, w = cfg.image_size
-        h, w = (h - 3) // 2 + 1 - 6, (w - 3) // 2 + 1 - 6
-        self.repr_dim = lowdim_size + len(cfg.cameras) * h * w * c
+        conv = nets.drq_conv_size(cfg.image_size, cfg.channels)
+        self.repr_dim = lowdim_size + len(cfg.cameras) * conv
 
     def __call__(self, obs: dict[str, jax.Array]) -> jax.Array:
         low = nets.lowdim_vector(obs, self.cfg.lowdim)
         x = [(low - self.in_mean[...]) / self.in_std[...]]
         for convs, key in zip(self.convs, self.cfg.cameras, strict=True):
-            y = obs[key].astype(jnp.float32) / 255.0 - 0.5
-            for conv in convs:
-                y = jax.nn.relu(conv(y))
-            x.append(y.reshape(-1))
+            x.append(nets.apply_convs(convs, obs[key]))
         return jnp.concatenate(x)
 
 
