@@ -11,6 +11,8 @@ stage's hand-crafted termination holds (the task's success for the last stage), 
 simulation goes unstable, or after `budget` steps.
 """
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -127,8 +129,6 @@ def _abstract_start(policy: hsp_lib.HSP) -> Starts:
 
 def save_starts(path, starts: Starts) -> None:
     """Write start states to an .npz (via a temporary name), leaves in tree order."""
-    import pathlib  # noqa: PLC0415
-
     path = pathlib.Path(path)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, *[np.asarray(x) for x in jax.tree.leaves(starts)])
