@@ -17,7 +17,8 @@ from flax import nnx
 from rgen_jax.policy import networks as nets
 
 
-def _manager(path: pathlib.Path) -> ocp.CheckpointManager:
+def manager(path: pathlib.Path) -> ocp.CheckpointManager:
+    """An orbax manager at `path` keeping the latest step only."""
     # Orbax needs absolute paths (a relative one fails asynchronously, in a thread).
     return ocp.CheckpointManager(
         path.absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True)
@@ -37,7 +38,7 @@ def save_stage_models(path, models: list[nets.HSPNet], extra: dict | None = None
         "net_config": dataclasses.asdict(m0.cfg),
         **(extra or {}),
     }
-    with _manager(path) as mgr:
+    with manager(path) as mgr:
         mgr.save(
             0,
             args=ocp.args.Composite(
@@ -56,7 +57,7 @@ def load_stage_models(path) -> tuple[nnx.GraphDef, nnx.State, nets.NetConfig, di
     path = pathlib.Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    with _manager(path) as mgr:
+    with manager(path) as mgr:
         step = mgr.latest_step()
         if step is None:
             raise FileNotFoundError(f"no finished checkpoint in {path}")

@@ -36,6 +36,7 @@ from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.policy import networks as nets
 from rgen_jax.sim import env as env_lib
+from rgen_jax.sim import wrappers
 
 CONNECT, SKILL, DONE = 0, 1, 2
 
@@ -434,7 +435,7 @@ class HSP:
                 & (h2.stage == capture)
                 & ~h2.unstable
             )
-            keep_s, keep_h = _select(new, (s2, h2), (keep_s, keep_h))
+            keep_s, keep_h = wrappers.select_envs(new, (s2, h2), (keep_s, keep_h))
             if progress_every:
                 jax.lax.cond(
                     (t + 1) % progress_every == 0,
@@ -446,11 +447,6 @@ class HSP:
         carry = (h, s, found, s, h)
         (h, _, found, keep_s, keep_h), qpos = jax.lax.scan(body, carry, jnp.arange(horizon))
         return h, qpos, (keep_s, keep_h, found)
-
-
-def _select(mask: jax.Array, a, b):
-    """Per-environment select of two batched pytrees by a (B,) mask."""
-    return jax.tree.map(lambda x, y: jnp.where(mask.reshape(-1, *[1] * (x.ndim - 1)), x, y), a, b)
 
 
 def chunk_lanes(

@@ -23,6 +23,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import tqdm
 
+from rgen_jax.policy import checkpoint
 from rgen_jax.rl import drq as drq_lib
 from rgen_jax.rl import loop as loop_lib
 
@@ -49,12 +50,6 @@ class FinetuneConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
 
 
-def _manager(path: pathlib.Path) -> ocp.CheckpointManager:
-    return ocp.CheckpointManager(
-        path.absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True)
-    )
-
-
 def _nonempty(tree) -> dict:
     """The tree's leaves that hold data, by leaf index (orbax refuses zero-size arrays, such
     as MJX's activation state in a scene without actuator dynamics)."""
@@ -63,7 +58,7 @@ def _nonempty(tree) -> dict:
 
 def save_state(path: pathlib.Path, ls: loop_lib.LoopState, history: list[dict]) -> None:
     """Checkpoint the training state and the history (step = environment steps)."""
-    with _manager(path) as mgr:
+    with checkpoint.manager(path) as mgr:
         mgr.save(
             int(ls.env_steps),
             args=ocp.args.Composite(
@@ -79,7 +74,7 @@ def restore_state(path: pathlib.Path, abstract: loop_lib.LoopState):
     `abstract` is the state's shape (`jax.eval_shape` of `Trainer.init`)."""
     if not path.exists():
         return None
-    with _manager(path) as mgr:
+    with checkpoint.manager(path) as mgr:
         step = mgr.latest_step()
         if step is None:
             return None
@@ -226,7 +221,7 @@ def save_residuals(
         "n_stages": int(jax.tree.leaves(stacked)[0].shape[0]),
         **(meta or {}),
     }
-    with _manager(path) as mgr:
+    with checkpoint.manager(path) as mgr:
         mgr.save(
             0,
             args=ocp.args.Composite(
@@ -239,7 +234,7 @@ def save_residuals(
 def load_residuals(path) -> tuple[drq_lib.DrQ, drq_lib.Deployed, dict]:
     """(agent, stacked deployed residuals (K, ...), metadata) from `save_residuals`."""
     path = pathlib.Path(path)
-    with _manager(path) as mgr:
+    with checkpoint.manager(path) as mgr:
         step = mgr.latest_step()
         if step is None:
             raise FileNotFoundError(f"no finished residual checkpoint in {path}")

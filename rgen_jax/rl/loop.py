@@ -24,6 +24,7 @@ from flax import struct
 
 from rgen_jax.rl import drq as drq_lib
 from rgen_jax.rl import replay as replay_lib
+from rgen_jax.sim.wrappers import select_envs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,11 +111,6 @@ def exploration_std(cfg: LoopConfig, env_steps: jax.Array) -> jax.Array:
     """DrQ-v2's linear schedule: `std_init` -> `std_final` over `std_steps` env steps."""
     frac = jnp.clip(env_steps / max(cfg.std_steps, 1), 0.0, 1.0)
     return cfg.std_init + frac * (cfg.std_final - cfg.std_init)
-
-
-def _where(mask, a, b):
-    """Per-environment select of two batched pytrees by a (N,) mask."""
-    return jax.tree.map(lambda x, y: jnp.where(mask.reshape(-1, *[1] * (x.ndim - 1)), x, y), a, b)
 
 
 class Trainer:
@@ -216,7 +212,7 @@ class Trainer:
 
         def reset(args):
             s, obs, base = args
-            return _where(done, self._reset_batch(rng_reset, n), (s, obs, base))
+            return select_envs(done, self._reset_batch(rng_reset, n), (s, obs, base))
 
         s, obs, base = jax.lax.cond(jnp.any(done), reset, lambda x: x, (s, next_obs, next_base))
         env_steps = ls.env_steps + n
@@ -294,11 +290,11 @@ class Trainer:
             live = ~ended
             obs2 = jax.vmap(env.observe)(s2)
             base2 = jax.vmap(env.base_action)(obs2)
-            s = _where(live, s2, s)
+            s = select_envs(live, s2, s)
             carry = (
                 s,
-                _where(live, obs2, obs),
-                _where(live, base2, base),
+                select_envs(live, obs2, obs),
+                select_envs(live, base2, base),
                 ended | ok | bad,
                 success | (live & ok),
                 failed | (live & bad),

@@ -18,8 +18,8 @@ import jax.numpy as jnp
 from rgen_jax.sim.env import OSC, Env, State
 
 
-def _select(mask: jax.Array, new, old):
-    """Per-environment `where` over two batched pytrees; mask is (B,)."""
+def select_envs(mask: jax.Array, new, old):
+    """Per-environment `where` over two batched pytrees: `new` where the (B,) mask holds."""
 
     def pick(a, b):
         m = mask.reshape(mask.shape + (1,) * (a.ndim - 1))
@@ -68,7 +68,7 @@ class AutoResetEnv(VmapEnv):
         def reset_finished(args):
             data, cs, step = args
             data0, cs0 = jax.vmap(env.reset_physics)(rng_reset)
-            data, cs = _select(done, (data0, cs0), (data, cs))
+            data, cs = select_envs(done, (data0, cs0), (data, cs))
             return data, cs, jnp.where(done, 0, step)
 
         # Batch-level cond: the reset work is skipped entirely on steps where nothing finished.
