@@ -5,8 +5,11 @@
 
 Steps (each skipped when its artifact exists, so a killed run resumes): scripted source demos
 -> skill-mode generation -> behaviour cloning of the per-stage initiation, skill and
-termination models -> residual RL fine-tuning of the skills (the paper's Table 6 stages)
--> batched evaluation of the HSP and ReinforceGen variants. See rgen_jax/pipeline.py for
+termination models -> distillation of the pose predictors from the privileged teacher ->
+residual RL fine-tuning of the skills -> termination fine-tuning (success predictors) ->
+fine-tuning again of the skills whose terminations changed -> batched evaluation of the HSP
+and ReinforceGen variants. Which stages get which fine-tuning is the paper's Table 6 by
+default (`--set rl_stages=...`, `distill_stages`, `term_stages`). See rgen_jax/pipeline.py for
 the run directory's layout. `--set key=value` overrides any setting of the preset
 (e.g. `--set num_generate=200 --set obs=state`).
 """
@@ -17,6 +20,8 @@ import sys
 import jax
 
 from rgen_jax import parallel, pipeline
+
+STEPS = ("source", "generate", "train", "distill", "finetune", "terms", "refine", "evaluate")
 
 
 def main(argv=None) -> int:
@@ -30,7 +35,7 @@ def main(argv=None) -> int:
                    "this many local devices (default: all)")  # fmt: skip
     p.add_argument(
         "--steps",
-        default="source,generate,train,finetune,evaluate",
+        default=",".join(STEPS),
         help="comma-separated subset of the steps to run",
     )
     args = p.parse_args(argv)
@@ -49,22 +54,26 @@ def main(argv=None) -> int:
         overrides["task"] = args.task
         cfg = pipeline.resolve(args.preset, overrides)
         steps = [s for s in args.steps.split(",") if s]
-        known = ("source", "generate", "train", "finetune", "evaluate")
-        if not steps or any(s not in known for s in steps):
-            raise ValueError(f"--steps must be a comma-separated subset of {','.join(known)}")
+        if not steps or any(s not in STEPS for s in steps):
+            raise ValueError(f"--steps must be a comma-separated subset of {','.join(STEPS)}")
         default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")
         parallel.make_mesh(args.devices)  # validates --devices
         # Everything is checked before the run directory is written: a refused command leaves
         # nothing behind that would refuse the corrected one.
         task = tasks.make(cfg.task, cfg.variant)
         tasks.make(cfg.task, cfg.source_variant)
-        pipeline.finetune_stage_ids(cfg, task)  # validates rl_stages
+        pipeline.finetune_stage_ids(cfg, task)  # validates rl_stages, distill_stages, ...
+        pipeline.distill_stage_ids(cfg, task)
+        pipeline.term_stage_ids(cfg, task)
         run = pipeline.Run(args.run or default_run, cfg)
         # A step run without the step before it needs what that step leaves (unless its own
         # output exists, when it is skipped).
         needs = {"generate": ("source", run.source, run.generated),
                  "train": ("generate", run.generated, run.models),
+                 "distill": ("train", run.models, run.models / "pose_distilled"),
                  "finetune": ("train", run.models, run.models / "residual"),
+                 "terms": ("finetune", run.models / "residual", run.models / "success"),
+                 "refine": ("terms", run.models / "success", run.models / "residual_refined"),
                  "evaluate": ("train", run.models, run.eval / "results.json")}  # fmt: skip
         for step, (before, needed, made) in needs.items():
             alone = step in steps and before not in steps
@@ -82,8 +91,14 @@ def main(argv=None) -> int:
             pipeline.step_generate(run, devices=args.devices)
         if "train" in steps:
             pipeline.step_train(run, task)
+        if "distill" in steps:
+            pipeline.step_distill(run, task, devices=args.devices)
         if "finetune" in steps:
             pipeline.step_finetune(run, task, devices=args.devices)
+        if "terms" in steps:
+            pipeline.step_terms(run, task, devices=args.devices)
+        if "refine" in steps:
+            pipeline.step_finetune(run, task, devices=args.devices, refine=True)
         if "evaluate" in steps:
             pipeline.step_evaluate(run, task, devices=args.devices)
     except RuntimeError as err:

@@ -37,6 +37,11 @@ def main(argv=None):
             ft[d.name] = json.loads((d / "history.json").read_text())
     if ft:
         row["finetune"] = {name: {"before": h[0], "after": h[-1]} for name, h in ft.items() if h}
+    # Pose distillation's per-stage errors and the termination fine-tuning's report.
+    for step in ("distill", "terms"):
+        report = run / step / "report.json"
+        if report.exists():
+            row[step] = json.loads(report.read_text())
     if args.log and pathlib.Path(args.log).exists():
         text = pathlib.Path(args.log).read_text()
         times = re.findall(r"\[train\] (\S+): ([\d.]+) s$", text, re.M)

@@ -1,4 +1,6 @@
-"""The train.py pipeline: source demos -> skill-mode generation -> HSP training -> evaluation.
+"""The train.py pipeline: source demos -> skill-mode generation -> HSP training -> pose
+distillation -> skill fine-tuning -> termination fine-tuning (-> skill fine-tuning again with
+the new terminations) -> evaluation.
 
 A run directory holds every artifact; each step is skipped when its artifact exists, and every
 artifact is written under a temporary name and renamed, so a killed run resumes where it
@@ -9,9 +11,16 @@ stopped (generation also resumes inside the step, from its per-batch parts):
   runs/<task>/generated.hdf5         skill-mode dataset (+ generated.stats.json)
   runs/<task>/models/<kind>/         orbax checkpoints: K stage models of each kind
   runs/<task>/models/history.json    BC loss curves (+ losses.png)
+  runs/<task>/models/pose_distilled/ the distilled pose predictors (+ distill/report.json)
   runs/<task>/finetune/<stage>/      residual RL of one stage's skill: start states, training
                                      checkpoint, history.json, curves.png (`rl.finetune`)
   runs/<task>/models/residual/       the fine-tuned stages' residuals, for evaluation
+  runs/<task>/models/success/        success predictors of the fine-tuned terminations, and
+  runs/<task>/models/term_finetuned/ the termination classifiers trained on fine-tuned
+                                     rollouts (+ terms/report.json)
+  runs/<task>/refine/<stage>/        skill fine-tuning again with the new terminations, and
+  runs/<task>/models/residual_refined/  its residuals (only where a fine-tuned skill's
+                                     termination is fine-tuned, e.g. Three Piece Assembly)
   runs/<task>/eval/results.{md,csv,json}, eval/videos/*.gif
 """
 
@@ -24,6 +33,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import nnx
 
 from rgen_jax import parallel
 from rgen_jax.demos import hdf5
@@ -31,11 +41,10 @@ from rgen_jax.demos import source as src_lib
 from rgen_jax.policy import bc, checkpoint, evaluation
 from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
-from rgen_jax.rl import drq, finetune, skill
+from rgen_jax.rl import distill, drq, finetune, skill, terms
 from rgen_jax.rl import loop as rl_loop
 
-STATE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
-IMAGE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+STATE_LOWDIM, IMAGE_LOWDIM = nets.STATE_LOWDIM, nets.IMAGE_LOWDIM
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +91,20 @@ class PipelineConfig:
     rl_std_init, rl_std_final, rl_std_steps: exploration std schedule (environment steps).
     rl_chunk: iterations per jitted training call.
     rl_eval_every, rl_eval_envs: evaluation period (environment steps) and size.
+    rl_refine_steps: environment steps of the second skill fine-tuning, with the fine-tuned
+      terminations (0: rl_steps).
+    record_slots: connect and skill steps each rollout episode records (reservoir samples,
+      `HSP.rollout(record=...)`), the distillation's and the classifier's data.
+    distill_episodes: rollout episodes per distillation iteration.
+    distill_steps: gradient steps of each distillation iteration per stage.
+    distill_stages: stages that get the second (DAgger) iteration; empty: the task's
+      `distill_stages` (the paper's Table 6); "all": every stage; "none": no stage.
+    distill_rollout: the student's rollout variant ("hsp_replan", the paper's, or "hsp").
+    term_episodes: rollout episodes of the fine-tuned policy that train the success
+      predictors and the termination classifiers.
+    term_steps: gradient steps of each success predictor and classifier.
+    term_stages: stages whose terminations are fine-tuned; empty: the task's
+      `finetune_terms` (Table 6); "all"; "none".
     variants: HSP variants evaluated.
     eval_episodes, eval_seeds: evaluation size (episodes per variant and seed).
     eval_batch: environments per jitted evaluation batch, pooled over variants and seeds.
@@ -126,6 +149,15 @@ class PipelineConfig:
     rl_chunk: int = 50
     rl_eval_every: int = 100_000
     rl_eval_envs: int = 256
+    rl_refine_steps: int = 0
+    record_slots: int = 8
+    distill_episodes: int = 1000
+    distill_steps: int = 5000
+    distill_stages: tuple[str, ...] = ()
+    distill_rollout: str = "hsp_replan"
+    term_episodes: int = 1000
+    term_steps: int = 5000
+    term_stages: tuple[str, ...] = ()
     variants: tuple[str, ...] = ("hsp_priv", "hsp", "hsp_replan", "reinforcegen_priv",
                                  "reinforcegen")  # fmt: skip
     eval_episodes: int = 500
@@ -177,6 +209,14 @@ PRESETS = {
         rl_chunk=25,
         rl_eval_every=100,
         rl_eval_envs=4,
+        # One rollout batch per distillation iteration and for the terminations; the student
+        # plans once per stage (replanning costs seconds per plan on a CPU).
+        record_slots=8,
+        distill_episodes=5,
+        distill_steps=200,
+        distill_rollout="hsp",
+        term_episodes=5,
+        term_steps=200,
         eval_episodes=1,
         eval_seeds=(0,),
         eval_batch=5,
@@ -216,7 +256,9 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
         raise ValueError(f"unknown variants {bad}; choose from {sorted(hsp_lib.VARIANTS)}")
     positive = ("n_source", "num_generate", "gen_batch", "max_attempts", "bc_steps", "bc_batch",
                 "eval_episodes", "eval_batch", "rl_steps", "rl_envs", "rl_batch", "rl_capacity",
-                "rl_pool", "rl_hidden", "rl_chunk", "rl_eval_every", "rl_eval_envs")  # fmt: skip
+                "rl_pool", "rl_hidden", "rl_chunk", "rl_eval_every", "rl_eval_envs",
+                "record_slots", "distill_episodes", "distill_steps", "term_episodes",
+                "term_steps")  # fmt: skip
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
@@ -232,7 +274,11 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
         raise ValueError(f"hidden must be one or more widths >= 1, got {cfg.hidden}")
     if not cfg.variants or not cfg.eval_seeds:
         raise ValueError("variants and eval_seeds must each name at least one")
-    for key in ("rl_updates", "rl_seed_frames", "rl_budget", "rl_std_steps", "rl_actor_delay"):
+    if cfg.distill_rollout not in ("hsp_replan", "hsp"):
+        raise ValueError(f"distill_rollout must be 'hsp_replan' or 'hsp', "
+                         f"got {cfg.distill_rollout!r}")  # fmt: skip
+    for key in ("rl_updates", "rl_seed_frames", "rl_budget", "rl_std_steps", "rl_actor_delay",
+                "rl_refine_steps"):  # fmt: skip
         if getattr(cfg, key) < 0:
             raise ValueError(f"{key} must be >= 0, got {getattr(cfg, key)}")
     for key in ("rl_alpha", "rl_std_init", "rl_std_final"):
@@ -408,17 +454,38 @@ def step_train(run: Run, task, log=print) -> None:
     bc.plot_history(run.models / "losses.png", histories)
 
 
-def finetune_stage_ids(cfg: PipelineConfig, task) -> list[int]:
-    """Indices of the stages whose skill the finetune step trains (`rl_stages`)."""
+def _stage_ids(task, setting: str, chosen: tuple[str, ...], default: tuple[str, ...]):
     names = [s.name for s in task.stages()]
-    chosen = tuple(cfg.rl_stages) or task.finetune_skills
+    chosen = tuple(chosen) or default
     if chosen == ("all",):
         return list(range(len(names)))
+    if chosen == ("none",):
+        return []
     bad = [n for n in chosen if n not in names]
     if bad:
-        raise ValueError(f"rl_stages {bad} are not stages of {task.name} ({', '.join(names)}, "
-                         "or all)")  # fmt: skip
+        raise ValueError(f"{setting} {bad} are not stages of {task.name} ({', '.join(names)}, "
+                         "all or none)")  # fmt: skip
     return sorted(names.index(n) for n in chosen)
+
+
+def finetune_stage_ids(cfg: PipelineConfig, task) -> list[int]:
+    """Indices of the stages whose skill the finetune step trains (`rl_stages`)."""
+    return _stage_ids(task, "rl_stages", cfg.rl_stages, task.finetune_skills)
+
+
+def distill_stage_ids(cfg: PipelineConfig, task) -> list[int]:
+    """Indices of the stages with second-iteration pose distillation (`distill_stages`)."""
+    return _stage_ids(task, "distill_stages", cfg.distill_stages, task.distill_stages)
+
+
+def term_stage_ids(cfg: PipelineConfig, task) -> list[int]:
+    """Indices of the stages whose terminations are fine-tuned (`term_stages`)."""
+    return _stage_ids(task, "term_stages", cfg.term_stages, task.finetune_terms)
+
+
+def refine_stage_ids(cfg: PipelineConfig, task) -> list[int]:
+    """Fine-tuned skills whose termination is fine-tuned too: trained again with it."""
+    return sorted(set(finetune_stage_ids(cfg, task)) & set(term_stage_ids(cfg, task)))
 
 
 def skill_budgets(run: Run, task) -> list[int]:
@@ -451,45 +518,71 @@ def rl_configs(cfg: PipelineConfig, ncfg: nets.NetConfig):
     return agent, loop_cfg, ft
 
 
-def step_finetune(run: Run, task, devices: int | None = None, log=print) -> None:
+def _skill_stats(policy: hsp_lib.HSP, models: hsp_lib.Models) -> list[tuple]:
+    """Per stage, the BC skill's input statistics (the residual agent normalises with them)."""
+    out = []
+    for k in range(policy.n_stages):
+        base = checkpoint.stage_model(policy.graphdefs[nets.SKILL], models.skill, k)
+        out.append((base.in_mean[...], base.in_std[...]))
+    return out
+
+
+def _zero_residuals(cfg: PipelineConfig, policy: hsp_lib.HSP, models: hsp_lib.Models):
+    """(agent, stacked deployed residuals): every stage's residual at initialisation, which
+    is exactly zero (its actor's output layer is zero)."""
+    agent_cfg = rl_configs(cfg, policy.net_config)[0]
+    stats = _skill_stats(policy, models)
+    residuals = []
+    for k in range(policy.n_stages):
+        agent, st = drq.make(agent_cfg, int(stats[k][0].shape[0]),
+                             jax.random.PRNGKey(cfg.seed + k), *stats[k])  # fmt: skip
+        residuals.append(drq.deployed(st))
+    return agent, jax.tree.map(lambda *x: jnp.stack(x), *residuals)
+
+
+def _stack_models(models: list) -> nnx.State:
+    return jax.tree.map(lambda *x: jnp.stack(x), *[nnx.split(m)[1] for m in models])
+
+
+def step_finetune(run: Run, task, devices: int | None = None, log=print, refine=False) -> None:
     """Residual RL of the chosen stages' skills, in stage order: each stage's start states
-    come from HSP rollouts (`rl_starts`) that use the stages fine-tuned before it."""
+    come from HSP rollouts (`rl_starts`) that use the stages fine-tuned before it. With
+    `refine`, the skills whose terminations were fine-tuned train again, from their
+    fine-tuned residuals, with the new terminations (their reward and their episode ends)."""
     cfg = run.cfg
-    out = run.models / "residual"
+    name = "refine" if refine else "finetune"
+    out = run.models / ("residual_refined" if refine else "residual")
     if out.exists():
-        log(f"[finetune] {out} exists, skipped")
+        log(f"[{name}] {out} exists, skipped")
         return
-    variants, seeds = list(cfg.variants), list(cfg.eval_seeds)
-    policy, rollout, batch, _, _ = _shared_rollout(
-        run, task, variants, cfg.eval_episodes, seeds, devices, None
-    )
-    models = load_models(run, policy).replace(residual=None)
-    ids = finetune_stage_ids(cfg, task)
+    ids = refine_stage_ids(cfg, task) if refine else finetune_stage_ids(cfg, task)
+    if refine and not ids:
+        log(f"[{name}] no fine-tuned skill has a fine-tuned termination, skipped")
+        return
+    policy, rollout, batch = _shared_rollout(run, task, devices)[:3]
+    models = load_models(run, policy)
     names = [s.name for s in task.stages()]
     agent_cfg, loop_cfg, ft_cfg = rl_configs(cfg, policy.net_config)
+    if refine:
+        ft_cfg = dataclasses.replace(ft_cfg, steps=cfg.rl_refine_steps or cfg.rl_steps)
     budgets = skill_budgets(run, task)
-    stats = []
-    for k in range(len(names)):
-        base = checkpoint.stage_model(policy.graphdefs[nets.SKILL], models.skill, k)
-        stats.append((base.in_mean[...], base.in_std[...]))
+    stats = _skill_stats(policy, models)
     lowdim_size = int(stats[0][0].shape[0])
-    # Every stage starts with a zero residual (its actor's output layer is zero).
-    residuals = []
-    for k in range(len(names)):
-        agent, st = drq.make(agent_cfg, lowdim_size, jax.random.PRNGKey(cfg.seed + k), *stats[k])
-        residuals.append(drq.deployed(st))
-    policy.residual = agent
-    md = hsp_lib.mode(**hsp_lib.VARIANTS[cfg.rl_starts], finetuned=True)
+    if not refine:  # every stage starts with a zero residual
+        policy.residual, zero = _zero_residuals(cfg, policy, models)
+        models = models.replace(residual=zero)
+    residuals = [jax.tree.map(lambda x, k=k: x[k], models.residual) for k in range(len(names))]
+    md = hsp_lib.mode(**{**hsp_lib.VARIANTS[cfg.rl_starts], "finetuned": True, "term_ft": refine})
 
     def stacked():
         return jax.tree.map(lambda *x: jnp.stack(x), *residuals)
 
     for k in ids:
-        d = run.root / "finetune" / names[k]
+        d = run.root / name / names[k]
         done = d / "residual"
         if done.exists():
             residuals[k] = jax.tree.map(lambda x: x[0], finetune.load_residuals(done)[1])
-            log(f"[finetune] {names[k]}: {done} exists, skipped")
+            log(f"[{name}] {names[k]}: {done} exists, skipped")
             continue
         d.mkdir(parents=True, exist_ok=True)
         if (d / "starts.npz").exists():
@@ -497,26 +590,179 @@ def step_finetune(run: Run, task, devices: int | None = None, log=print) -> None
         else:
             starts = skill.collect_starts(
                 rollout, models.replace(residual=stacked()), md, k, cfg.rl_pool, batch,
-                seed=cfg.seed, log=lambda s: log(f"[finetune] {s}"),
+                seed=cfg.seed, log=lambda s: log(f"[{name}] {s}"),
             )  # fmt: skip
             skill.save_starts(d / "starts.npz", starts)
-        log(f"[finetune] {names[k]}: {len(starts)} start states, budget {budgets[k]} steps, "
-            f"{cfg.rl_steps} environment steps in {cfg.rl_envs} environments")  # fmt: skip
-        env = skill.skill_env(policy, models, k, starts, budgets[k])
+        log(f"[{name}] {names[k]}: {len(starts)} start states, budget {budgets[k]} steps, "
+            f"{ft_cfg.steps} environment steps in {cfg.rl_envs} environments")  # fmt: skip
+        env = skill.skill_env(policy, models, k, starts, budgets[k], term_ft=refine)
+        init_agent = None
+        if refine:  # from the first fine-tuning's final agent (actor, critic, optimiser)
+            init_agent = finetune.final_agent(run.root / "finetune" / names[k], env, agent_cfg,
+                                              loop_cfg, lowdim_size, *stats[k])  # fmt: skip
         t0 = time.perf_counter()
         _, st, history = finetune.finetune_stage(
             env, agent_cfg, loop_cfg, dataclasses.replace(ft_cfg, seed=cfg.seed + k), d,
-            lowdim_size, *stats[k], log=lambda s, n=names[k]: log(f"[finetune] {n} {s}"),
+            lowdim_size, *stats[k], log=lambda s, n=names[k]: log(f"[{name}] {n} {s}"),
+            init_agent=init_agent,
         )  # fmt: skip
         residuals[k] = drq.deployed(st)
         first, last = history[0], history[-1]
-        log(f"[finetune] {names[k]}: success {first['success']:.1%} -> {last['success']:.1%} "
+        log(f"[{name}] {names[k]}: success {first['success']:.1%} -> {last['success']:.1%} "
             f"({time.perf_counter() - t0:.0f} s)")  # fmt: skip
         one = jax.tree.map(lambda x: x[None], residuals[k])
         _save_dir(done, lambda p, one=one: finetune.save_residuals(p, agent_cfg, lowdim_size, one))
     meta = {"stages": [names[k] for k in ids], "starts": cfg.rl_starts}
     _save_dir(out, lambda p: finetune.save_residuals(p, agent_cfg, lowdim_size, stacked(), meta))
-    log(f"[finetune] wrote {out}")
+    log(f"[{name}] wrote {out}")
+
+
+def _bc_config(cfg: PipelineConfig, steps: int, seed: int, images: bool) -> bc.BCConfig:
+    return bc.BCConfig(steps=steps, batch_size=cfg.bc_batch, lr=cfg.bc_lr, seed=seed,
+                       log_every=max(1, min(500, steps // 4)), augment_pad=4 if images else 0,
+                       obs_noise=cfg.bc_obs_noise, val_fraction=0.1)  # fmt: skip
+
+
+def _write_json(path: pathlib.Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    tmp.replace(path)
+
+
+def step_distill(run: Run, task, devices: int | None = None, log=print) -> None:
+    """Pose distillation (`rl.distill`): the first iteration on teacher rollouts for every
+    stage, the second on the student's own rollouts for `distill_stages`; the pose error of
+    the BC, first- and second-iteration predictors on held-out student rollouts goes to
+    distill/report.json."""
+    cfg = run.cfg
+    out = run.models / "pose_distilled"
+    if out.exists():
+        log(f"[distill] {out} exists, skipped")
+        return
+    policy, rollout, batch = _shared_rollout(run, task, devices)[:3]
+    models = load_models(run, policy)
+    names = [s.name for s in task.stages()]
+    gd = policy.graphdefs[nets.POSE]
+    images = bool(policy.net_config.cameras)
+    bc_models = [checkpoint.stage_model(gd, models.pose, k) for k in range(len(names))]
+
+    def rollouts(flags, pose, seed):
+        h, recs = distill.collect(rollout, models.replace(pose=pose), flags,
+                                  cfg.distill_episodes, batch, seed,
+                                  log=lambda s: log(f"[distill] {s}"))  # fmt: skip
+        return distill.record_samples(recs["connect"], len(names))
+
+    t0 = time.perf_counter()
+    log(f"[distill] iteration 1: {cfg.distill_episodes} episodes with the teacher planning")
+    teacher = rollouts(hsp_lib.VARIANTS["hsp_priv"], models.pose, cfg.seed + 1000)
+    first = []
+    for k, name in enumerate(names):
+        if not len(teacher[k]["demo"]):
+            log(f"[distill] {name}: no connect steps recorded, the BC predictor stays")
+            first.append(bc_models[k])
+            continue
+        log(f"[distill] {name}: {len(teacher[k]['demo'])} teacher-labelled samples")
+        model, _ = distill.train_student(
+            checkpoint.stage_model(gd, models.pose, k), teacher[k],
+            _bc_config(cfg, cfg.distill_steps, cfg.seed + k, images),
+        )  # fmt: skip
+        first.append(model)
+    log(f"[distill] iteration 2: {cfg.distill_episodes} episodes with the student planning "
+        f"({cfg.distill_rollout})")  # fmt: skip
+    student = rollouts(hsp_lib.VARIANTS[cfg.distill_rollout], _stack_models(first),
+                       cfg.seed + 2000)  # fmt: skip
+    # A fifth of the student's episodes (at least one) is held out for the report.
+    held = np.arange(cfg.distill_episodes)[::5]
+    second_ids = distill_stage_ids(cfg, task)
+    final, report = list(first), {}
+    for k, name in enumerate(names):
+        train2, test = distill.split_episodes(student[k], held)
+        row = {"teacher_samples": len(teacher[k]["demo"]), "student_samples": len(train2["demo"]),
+               "held_out_samples": len(test["demo"]), "second_iteration": k in second_ids,
+               "bc": distill.pose_error(bc_models[k], test),
+               "iteration_1": distill.pose_error(first[k], test)}  # fmt: skip
+        if k in second_ids and len(train2["demo"]):
+            final[k], _ = distill.train_student(
+                first[k], distill.concat(teacher[k], train2),
+                _bc_config(cfg, cfg.distill_steps, cfg.seed + 100 + k, images),
+            )  # fmt: skip
+            row["iteration_2"] = distill.pose_error(final[k], test)
+        report[name] = row
+        errs = " -> ".join(
+            f"{key} {row[key]['pos_err_m']:.4f} m, {row[key]['rot_err_deg']:.2f} deg"
+            for key in ("bc", "iteration_1", "iteration_2") if key in row
+        )  # fmt: skip
+        log(f"[distill] {name}: held-out pose error {errs}")
+    report["wall_s"] = round(time.perf_counter() - t0, 1)
+    _write_json(run.root / "distill" / "report.json", report)
+    meta = {"obs": cfg.obs, "task": cfg.task}
+    _save_dir(out, lambda p: checkpoint.save_stage_models(p, final, meta))
+    log(f"[distill] wrote {out}")
+
+
+def step_terms(run: Run, task, devices: int | None = None, log=print) -> None:
+    """Termination fine-tuning (`rl.terms`) from rollouts of the fine-tuned policy: success
+    predictors for `term_stages`, and termination classifiers for every stage."""
+    cfg = run.cfg
+    out_p, out_c = run.models / "success", run.models / "term_finetuned"
+    if out_p.exists() and out_c.exists():
+        log(f"[terms] {out_p} and {out_c} exist, skipped")
+        return
+    policy, rollout, batch = _shared_rollout(run, task, devices)[:3]
+    models = load_models(run, policy)
+    names = [s.name for s in task.stages()]
+    ids = term_stage_ids(cfg, task)
+    flags = {**hsp_lib.VARIANTS[cfg.rl_starts], "finetuned": True}
+    t0 = time.perf_counter()
+    log(f"[terms] {cfg.term_episodes} episodes of the fine-tuned policy ({cfg.rl_starts})")
+    h, recs = distill.collect(rollout, models, flags, cfg.term_episodes, batch, cfg.seed + 3000,
+                              log=lambda s: log(f"[terms] {s}"))  # fmt: skip
+    ends = terms.success_samples(h, len(names))
+    skills = distill.record_samples(recs["skill"], len(names))
+    threshold = policy.config.reject_threshold
+    template = _success_models(cfg, policy)
+    predictors, classifiers, report = [], [], {}
+    gd_term = policy.graphdefs[nets.TERM]
+    images = bool(policy.net_config.cameras)
+    for k, name in enumerate(names):
+        row = {"fine_tuned": k in ids, "skill_samples": len(skills[k]["demo"])}
+        model = template[k]
+        labels = ends[k]["label"]
+        if k in ids and 0 < labels.sum() < len(labels):
+            model, _ = terms.train_success(
+                ends[k], cfg.hidden, _bc_config(cfg, cfg.term_steps, cfg.seed + k, False)
+            )
+            p = np.asarray(jax.nn.sigmoid(jax.vmap(model)(jax.tree.map(
+                jnp.asarray, ends[k]["obs"]))[:, 0]))  # fmt: skip
+            row["rejection"] = terms.rejection_report(p, ends[k]["label"], threshold)
+            log(f"[terms] {name}: success predictor on {len(p)} terminations: "
+                f"{json.dumps(row['rejection'])}")  # fmt: skip
+        elif k in ids:
+            # Terminations all followed by failure (or all by success) say nothing about
+            # which ones to reject: rejecting all of them would stall every episode here.
+            why = f"its {len(labels)} terminations were all followed by " + (
+                "success" if labels.all() else "failure")  # fmt: skip
+            log(f"[terms] {name}: {why if len(labels) else 'no episode terminated it'}; "
+                "its termination stays hand-crafted")  # fmt: skip
+            row["fine_tuned"], row["skipped"] = False, why if len(labels) else "no terminations"
+        predictors.append(model)
+        row["success_predictor"] = row["fine_tuned"]
+        clf = checkpoint.stage_model(gd_term, models.term, k)
+        if len(skills[k]["demo"]) and len(np.unique(skills[k]["demo"])) > 1:
+            clf, hist = terms.train_classifier(
+                clf, skills[k], _bc_config(cfg, cfg.term_steps, cfg.seed + 200 + k, images)
+            )
+            row["classifier_val"] = hist[-1]
+        classifiers.append(clf)
+        report[name] = row
+    on = [bool(report[n]["success_predictor"]) for n in names]
+    report["wall_s"] = round(time.perf_counter() - t0, 1)
+    _write_json(run.root / "terms" / "report.json", report)
+    meta = {"obs": cfg.obs, "task": cfg.task}
+    _save_dir(out_c, lambda p: checkpoint.save_stage_models(p, classifiers, meta))
+    _save_dir(out_p, lambda p: checkpoint.save_stage_models(p, predictors, {**meta, "on": on}))
+    log(f"[terms] wrote {out_p}, {out_c}")
 
 
 def _save_dir(path: pathlib.Path, save) -> None:
@@ -528,48 +774,92 @@ def _save_dir(path: pathlib.Path, save) -> None:
     tmp.rename(path)
 
 
+def _success_models(cfg: PipelineConfig, policy: hsp_lib.HSP) -> list[nets.HSPNet]:
+    """Untrained success predictors, one per stage (their architecture and input size)."""
+    size = jax.eval_shape(lambda k: policy.env.reset(k).obs, jax.random.PRNGKey(0))
+    size = hsp_lib.state_size(size)
+    scfg = terms.success_config(cfg.hidden)
+    return [nets.HSPNet(nets.TERM, scfg, size, nnx.Rngs(cfg.seed + k))
+            for k in range(policy.n_stages)]  # fmt: skip
+
+
 def load_models(run: Run, policy: hsp_lib.HSP) -> hsp_lib.Models:
-    """The run's checkpointed models for `policy` (from `load_policy`), with the fine-tuned
-    residuals (`Models.residual`, and the policy's residual agent) where the finetune step
-    wrote them."""
+    """The run's checkpointed models for `policy` (from `load_policy`), every part present:
+    the steps not run yet stand in with neutral parts (zero residuals, the BC pose predictor
+    and termination classifier, success predictors switched off), so that every step and the
+    evaluation run one compiled rollout. The residuals are the refined ones where the refine
+    step wrote them."""
     states = {k: checkpoint.load_stage_models(run.models / k)[1] for k in (nets.POSE, nets.SKILL,
                                                                           nets.TERM)}  # fmt: skip
     models = hsp_lib.Models(pose=states["pose"], skill=states["skill"], term=states["term"])
-    if (run.models / "residual").exists():
-        agent, stacked, _ = finetune.load_residuals(run.models / "residual")
-        policy.residual = agent
-        models = models.replace(residual=stacked)
-    return models
+    for name in ("residual_refined", "residual"):
+        if (run.models / name).exists():
+            agent, stacked, _ = finetune.load_residuals(run.models / name)
+            policy.residual = agent
+            models = models.replace(residual=stacked)
+            break
+    else:
+        policy.residual, zero = _zero_residuals(run.cfg, policy, models)
+        models = models.replace(residual=zero)
+    pose_ft, term_ft = models.pose, models.term
+    if (run.models / "pose_distilled").exists():
+        pose_ft = checkpoint.load_stage_models(run.models / "pose_distilled")[1]
+    if (run.models / "term_finetuned").exists():
+        term_ft = checkpoint.load_stage_models(run.models / "term_finetuned")[1]
+    if (run.models / "success").exists():
+        gd, success, _, meta = checkpoint.load_stage_models(run.models / "success")
+        on = meta["on"]
+    else:
+        template = _success_models(run.cfg, policy)
+        gd, success = nnx.split(template[0])[0], _stack_models(template)
+        on = [False] * policy.n_stages
+    policy.graphdefs[nets.SUCCESS] = gd
+    return models.replace(pose_ft=pose_ft, term_ft=term_ft, success=success,
+                          success_on=jnp.asarray(on, bool))  # fmt: skip
 
 
-# Per process, the policy and compiled rollout of a run directory and evaluation shape: the
-# finetune step collects its start states with the program that the evaluation step then runs.
+def fine_tuned_parts(run: Run) -> dict[str, bool]:
+    """Which fine-tuning steps have written their models."""
+    return {"residual": (run.models / "residual").exists(),
+            "pose_distilled": (run.models / "pose_distilled").exists(),
+            "success": (run.models / "success").exists()}  # fmt: skip
+
+
+# Per process, the policy and compiled rollout of a run directory: every step that rolls the
+# policy out (distillation, start states, terminations) runs the program that the evaluation
+# step then runs.
 _ROLLOUTS: dict[tuple, tuple] = {}
 
 
-def _shared_rollout(run: Run, task, variants, episodes, seeds, devices, batch):
+def _shared_rollout(run: Run, task, devices, variants=None, episodes=None, seeds=None,
+                    batch=None):  # fmt: skip
     """(policy, rollout, batch, videos, mesh) of an evaluation of `variants` x `seeds` x
-    `episodes`, the same objects for the same run and shape within a process."""
+    `episodes` (default: the run's), the same objects for the same run and shape within a
+    process."""
     cfg = run.cfg
+    variants = list(variants or cfg.variants)
+    episodes = episodes or cfg.eval_episodes
+    seeds = list(seeds or cfg.eval_seeds)
     mesh = parallel.make_mesh(devices)
     jobs = len(variants) * len(seeds) * episodes
     batch = -(-min(batch or cfg.eval_batch, jobs) // mesh.size) * mesh.size
     videos = min(cfg.videos, episodes, batch // mesh.size // len(variants))
     trace = videos * len(variants)
     horizon = cfg.horizon or task.horizon
-    key = (str(run.root.resolve()), horizon, trace, mesh.size)
+    key = (str(run.root.resolve()), horizon, trace, mesh.size, cfg.record_slots)
     if key not in _ROLLOUTS:
         policy, _ = load_policy(run, task)
         rollout = evaluation.make_rollout(
-            policy, horizon, trace=trace, mesh=mesh, progress_every=max(1, horizon // 8)
-        )
+            policy, horizon, trace=trace, mesh=mesh, progress_every=max(1, horizon // 8),
+            record=cfg.record_slots,
+        )  # fmt: skip
         _ROLLOUTS[key] = (policy, rollout)
     return (*_ROLLOUTS[key], batch, videos, mesh)
 
 
 def load_policy(run: Run, task, hsp_config=hsp_lib.HSPConfig()):
-    """(HSP, Models) rebuilt from the run directory alone (checkpoints + source demos); with
-    the fine-tuned residuals (`Models.residual`) where the finetune step wrote them."""
+    """(HSP, Models) rebuilt from the run directory alone (checkpoints + source demos), with
+    every fine-tuned part the run has (`load_models`)."""
     cfg = run.cfg
     graphdefs, ncfg = {}, None
     for kind in (nets.POSE, nets.SKILL, nets.TERM):
@@ -599,13 +889,13 @@ def step_evaluate(run: Run, task, variants=None, episodes=None, seeds=None, out_
     episodes = episodes or cfg.eval_episodes
     seeds = list(seeds or cfg.eval_seeds)
     t0 = time.perf_counter()
-    shared = _shared_rollout(run, task, variants, episodes, seeds, devices, batch)
-    policy, rollout, batch, videos, mesh = shared
-    models = load_models(run, policy)
     need = [v for v in variants if v in hsp_lib.FINETUNED_VARIANTS]
-    if need and models.residual is None:
+    if need and not fine_tuned_parts(run)["residual"]:
         raise RuntimeError(f"variants {', '.join(need)} need fine-tuned skills: run the finetune "
                            f"step first (no {run.models / 'residual'})")  # fmt: skip
+    shared = _shared_rollout(run, task, devices, variants, episodes, seeds, batch)
+    policy, rollout, batch, videos, mesh = shared
+    models = load_models(run, policy)
     horizon = cfg.horizon or task.horizon
     results, traces = evaluation.evaluate(
         policy, models, variants, episodes, seeds, batch, horizon,

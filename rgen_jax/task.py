@@ -84,6 +84,10 @@ class Task(abc.ABC):
     nearest_k: int = 3
     # Stages whose skill the paper fine-tunes with residual RL (its Table 6), by name.
     finetune_skills: tuple[str, ...] = ()
+    # The paper's Table 6: stages with second-iteration pose distillation (every stage gets
+    # the first) and stages whose terminations are fine-tuned.
+    distill_stages: tuple[str, ...] = ()
+    finetune_terms: tuple[str, ...] = ()
 
     def __init__(
         self,

@@ -239,3 +239,111 @@ def test_padding_lanes_repeat_their_chunks_first_problem():
     lanes = [jax.tree.map(np.asarray, hsp_lib.chunk_lanes(order, count, i, 2, 5)) for i in (0, 1)]
     assert [s.tolist() for s, _ in lanes] == [[0, 2], [3, 5]]
     assert [g.tolist() for _, g in lanes] == [[0, 2], [3, 3]]  # not env 4, which needs none
+
+
+def _constant_term_model(logit, lowdim=("robot0_eef_pos",), size=3):
+    cfg = nets.NetConfig(cameras=(), lowdim=lowdim, hidden=(8,))
+    m = nets.HSPNet(nets.TERM, cfg, size, nnx.Rngs(0))
+    m.out.kernel[...] = jnp.zeros_like(m.out.kernel[...])
+    m.out.bias[...] = jnp.array([logit])
+    return m
+
+
+def test_fine_tuned_termination_rejects_what_the_success_predictor_doubts(setup):
+    """T_i(s) = T^r_i(s) [p_i(s) > 0.4]: with every hand-crafted termination firing, a stage
+    whose predictor says p = 0.3 is rejected (the skill goes on, counted), p = 0.6 terminates;
+    a stage without a predictor and the variants without term_ft terminate regardless; the
+    state of an accepted termination is kept for the success predictor's data."""
+    task, policy, models, state = setup
+    K = len(task.stages())
+    size = hsp_lib.state_size(state.obs)
+    h = policy.init(jax.random.PRNGKey(1), state).replace(
+        need_pose=jnp.zeros((), bool), phase=jnp.asarray(hsp_lib.SKILL)
+    )
+    assert h.end_state.shape == (K, size)
+    policy._terms, saved = [lambda d: jnp.ones((), bool)] * K, policy._terms
+    try:
+        for p, on, term_ft, rejected in [(0.3, True, True, True), (0.6, True, True, False),
+                                         (0.3, False, True, False), (0.3, True, False, False)]:  # fmt: skip
+            logit = float(np.log(p / (1 - p)))
+            gd, success = _stack(
+                [_constant_term_model(logit, (hsp_lib.SUCCESS_INPUT,), size)] * K
+            )
+            policy.graphdefs[nets.SUCCESS] = gd
+            m = models.replace(success=success, success_on=jnp.asarray([on] * K))
+            out = jax.jit(policy._advance)(m, hsp_lib.mode(term_ft=term_ft), h, state)
+            assert int(out.stage) == (0 if rejected else 1), (p, on, term_ft)
+            assert int(out.rejections) == int(rejected)
+            kept = np.asarray(out.end_state[0])
+            want = np.asarray(hsp_lib.state_vector(state.obs))
+            np.testing.assert_array_equal(kept, np.zeros(size) if rejected else want)
+    finally:
+        policy._terms = saved
+        del policy.graphdefs[nets.SUCCESS]
+
+
+def test_fine_tuned_models_act_only_in_the_fine_tuned_variants(setup):
+    """The distilled pose predictor replaces the BC one under `finetuned` alone, and the
+    classifier trained on fine-tuned rollouts replaces the BC one under `finetuned` +
+    `learned_term` alone."""
+    task, policy, models, state = setup
+    K = len(task.stages())
+    _, pose_ft = _stack([_constant_pose_model([0.3, 0.2, 0.9]) for _ in range(K)])
+    _, never = _stack([_constant_term_model(-5.0)] * K)
+    _, always = _stack([_constant_term_model(5.0)] * K)
+    m = models.replace(pose_ft=pose_ft, term=never, term_ft=always)
+    h = policy.init(jax.random.PRNGKey(1), state)
+    predict = jax.jit(policy._predict)
+    for md, x in ((hsp_lib.mode(), 0.1), (hsp_lib.mode(finetuned=True), 0.3)):
+        np.testing.assert_allclose(predict(m, md, h, state).target[0, 3], x, atol=1e-5)
+    skill = h.replace(need_pose=jnp.zeros((), bool), phase=jnp.asarray(hsp_lib.SKILL))
+    advance = jax.jit(policy._advance)
+    assert int(advance(m, hsp_lib.mode(learned_term=True), skill, state).stage) == 0
+    both = hsp_lib.mode(learned_term=True, finetuned=True)
+    assert int(advance(m, both, skill, state).stage) == 1
+
+
+def test_records_label_with_the_teacher_pose_of_the_kept_source(setup):
+    """A record holds the models' inputs, the teacher's initiation pose of the step's stage
+    with the source chosen at the stage's start, and the hand-crafted termination."""
+    task, policy, models, state = setup
+    h = policy.init(jax.random.PRNGKey(1), state)
+    h = jax.jit(policy._predict)(models, hsp_lib.mode(priv_pose=True), h, state)
+    rec = jax.jit(policy.sample)(h, state)
+    np.testing.assert_allclose(rec.pose, h.target, atol=1e-6)
+    np.testing.assert_array_equal(rec.obs["robot0_eef_pos"], state.obs["robot0_eef_pos"])
+    assert not bool(rec.label) and int(rec.stage) == 0 and bool(rec.valid)
+
+
+def test_reservoir_keeps_a_uniform_sample_of_the_eligible_steps():
+    """R slots over n eligible steps: the first R fill the slots in order, after that every
+    eligible step is kept with probability R / n (measured over 4000 independent runs);
+    ineligible steps are never kept."""
+    slots, steps, runs = 4, 40, 4000
+
+    def one(key):
+        buf, n = {"t": jnp.full((slots,), -1)}, jnp.zeros((), jnp.int32)
+
+        def body(carry, t):
+            buf, n = carry
+            eligible = t % 2 == 0  # the odd steps are not eligible
+            out = hsp_lib.reservoir_add(buf, n, jax.random.fold_in(key, t), eligible, {"t": t})
+            return out, None
+
+        (buf, n), _ = jax.lax.scan(body, (buf, n), jnp.arange(steps))
+        return buf["t"], n
+
+    kept, n = jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(0), runs))
+    kept = np.asarray(kept)
+    assert np.all(np.asarray(n) == steps // 2) and np.all(kept % 2 == 0)
+    assert len({tuple(sorted(r)) for r in kept[:50]}) > 1 and np.all(kept >= 0)
+    freq = np.bincount(kept.reshape(-1), minlength=steps)[::2] / runs
+    np.testing.assert_allclose(freq, slots / (steps // 2), atol=0.03)
+
+    def short(key):  # fewer eligible steps than slots: kept in order, the rest empty
+        buf, n = {"t": jnp.full((slots,), -1)}, jnp.zeros((), jnp.int32)
+        for t in range(3):
+            buf, n = hsp_lib.reservoir_add(buf, n, key, jnp.asarray(True), {"t": jnp.asarray(t)})
+        return buf["t"]
+
+    np.testing.assert_array_equal(short(jax.random.PRNGKey(0)), [0, 1, 2, -1])

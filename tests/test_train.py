@@ -22,9 +22,12 @@ from rgen_jax.policy import networks as nets
 # One generated demo keeps the CPU run short: generation stops after its first batch of four
 # attempts, which at D0 with this seed all succeed. The evaluation runs the teacher's variants
 # (one plan per stage): the learned predictor of one demo replans at most steps, seconds each on
-# a CPU (replanning has its own tests in test_hsp.py).
+# a CPU (replanning has its own tests in test_hsp.py). Every stage gets both distillation
+# iterations and fine-tuned terminations, so the thread skill is fine-tuned again (the refine
+# step, which the paper's Table 6 asks for on Three Piece Assembly).
 SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1",
-         "--set", "variants=hsp_priv,reinforcegen_priv"]  # fmt: skip
+         "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
+         "--set", "term_stages=all"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +53,13 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
         "models/history.json",
         "models/losses.png",
         "models/residual",
+        "models/pose_distilled",
+        "distill/report.json",
+        "models/success",
+        "models/term_finetuned",
+        "terms/report.json",
+        "models/residual_refined",
+        "refine/thread/history.json",
         "finetune/thread/starts.npz",
         "finetune/thread/history.json",
         "finetune/thread/curves.png",
@@ -72,6 +82,22 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
     assert [r["env_steps"] for r in rl] == [0, 100] and rl[0]["residual_norm"] == 0.0
     assert {"success", "q", "critic_loss", "steps_per_s"} <= set(rl[-1])
     assert not (root / "finetune" / "grasp_needle").exists()
+    # Pose distillation: the teacher's rollouts, then the student's, with a held-out share.
+    report = json.loads((root / "distill" / "report.json").read_text())
+    for stage in ("grasp_needle", "thread"):
+        row = report[stage]
+        assert row["second_iteration"]
+        for key in ("bc", "iteration_1"):
+            assert row[key]["samples"] == row["held_out_samples"], (stage, key)
+    grasp = report["grasp_needle"]
+    assert grasp["teacher_samples"] > 0 and grasp["student_samples"] > 0
+    assert np.isfinite(grasp["iteration_2"]["pos_err_m"])
+    # Termination fine-tuning: each stage's terminations in the fine-tuned rollouts, sorted by
+    # the rule; the thread skill trained again with them.
+    report = json.loads((root / "terms" / "report.json").read_text())
+    assert set(report) == {"grasp_needle", "thread", "wall_s"}
+    refine = json.loads((root / "refine" / "thread" / "history.json").read_text())
+    assert [r["env_steps"] for r in refine] == [0, 100]
     # Every attempt's plan either succeeded or failed for exactly one recorded reason.
     stats = json.loads((root / "generated.stats.json").read_text())
     for stage, ok in stats["plan_success"].items():
@@ -130,7 +156,7 @@ def test_second_run_skips_finished_steps_and_checkpoints_reload(smoke_run, capsy
     before = {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()}
     assert train.main([*SMOKE, "--run", str(smoke_run)]) == 0
     out = capsys.readouterr().out
-    for step in ("source", "generate", "train", "finetune", "evaluate"):
+    for step in train.STEPS:
         assert f"[{step}]" in out and "skipped" in out.split(f"[{step}]")[1].split("\n")[0]
     after = {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()}
     assert before == after
@@ -203,12 +229,17 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
                              ("rl_lr=0", "rl_lr must be > 0"),
                              ("rl_alpha=-1", "rl_alpha must be >= 0"),
                              ("rl_starts=hsp", "rl_starts must be"),
-                             ("rl_stages=thread,weave", "not stages of threading")]:  # fmt: skip
+                             ("rl_stages=thread,weave", "not stages of threading"),
+                             ("distill_stages=knit", "distill_stages ['knit'] are not"),
+                             ("term_stages=knit", "term_stages ['knit'] are not"),
+                             ("distill_rollout=hsp_priv", "distill_rollout must be"),
+                             ("record_slots=0", "record_slots must be >= 1")]:  # fmt: skip
         assert train.main(["--task", "threading", "--set", setting, "--run", str(run)]) == 2
         assert message in capsys.readouterr().err, setting
     # A step run alone without what the step before it leaves is one error line.
     for steps, missing in [("evaluate", "models"), ("train", "generated.hdf5"),
-                           ("generate", "source.hdf5"), ("finetune", "models")]:  # fmt: skip
+                           ("generate", "source.hdf5"), ("finetune", "models"),
+                           ("distill", "models"), ("terms", "residual")]:  # fmt: skip
         argv = ["--task", "threading", "--preset", "smoke", "--run", str(run), "--steps", steps]
         assert train.main(argv) == 2
         err = capsys.readouterr().err

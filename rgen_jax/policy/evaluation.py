@@ -36,18 +36,25 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def make_rollout(
-    policy: hsp_lib.HSP, horizon: int, trace: int = 0, mesh=None, progress_every: int = 0
+    policy: hsp_lib.HSP,
+    horizon: int,
+    trace: int = 0,
+    mesh=None,
+    progress_every: int = 0,
+    record: int = 0,
 ):
-    """jit of `policy.rollout` for a fixed horizon and video trace count, its batch split over
-    `mesh` (`parallel.make_mesh`; None: one device); `progress_every` > 0 prints the step and
-    the successes so far (per device) every that many steps. With several devices each records its
-    first `trace` environments and the first device's are returned (global envs 0..trace-1),
-    so the per-device batch must hold at least `trace` environments."""
+    """jit of `policy.rollout` for a fixed horizon, video trace count and record slots, its
+    batch split over `mesh` (`parallel.make_mesh`; None: one device); `progress_every` > 0
+    prints the step and the successes so far (per device) every that many steps. With several
+    devices each records its first `trace` environments and the first device's are returned
+    (global envs 0..trace-1), so the per-device batch must hold at least `trace` environments.
+    `rollout(models, md, keys, capture=-1)` returns `HSP.rollout`'s four outputs."""
 
     def fn(models, md, keys, capture):
-        return policy.rollout(models, md, keys, horizon, trace, progress_every, capture)
+        return policy.rollout(models, md, keys, horizon, trace, progress_every, capture, record)
 
-    run = parallel.data_parallel(fn, mesh, (None, 0, 0, None), (0, 1 if trace else None, 0))
+    out_axes = (0, 1 if trace else None, 0, 0 if record else None)
+    run = parallel.data_parallel(fn, mesh, (None, 0, 0, None), out_axes)
 
     def rollout(models, md, keys, capture=-1):
         capture = jnp.asarray(capture, jnp.int32)
@@ -64,8 +71,8 @@ def make_rollout(
                 f"{trace} video traces need at least {trace} episodes per device "
                 f"(batch {keys.shape[0]} over {mesh.size} devices)"
             )
-        h, qpos, starts = run(models, md, keys, capture)
-        return h, qpos[:, :trace], starts
+        h, qpos, starts, records = run(models, md, keys, capture)
+        return h, qpos[:, :trace], starts, records
 
     return rollout
 
@@ -121,7 +128,7 @@ def evaluate(
             for f in hsp_lib.MODE_FLAGS
         ))  # fmt: skip
         t0 = time.perf_counter()
-        h, qpos, _ = jax.device_get(rollout(models, md, keys))
+        h, qpos, _, _ = jax.device_get(rollout(models, md, keys))
         wall += time.perf_counter() - t0
         if start == 0 and qpos is not None:
             for k, v in enumerate(variants):
@@ -154,6 +161,7 @@ def evaluate(
             "plans_per_episode": float(h.plans.mean()),
             "plan_failures_per_episode": float(h.plan_failures.mean()),
             "replans_per_episode": float(h.replans.mean()),
+            "rejections_per_episode": float(h.rejections.mean()),
             "unstable": int(h.unstable.sum()),
             # Pooled: all variants' episodes over the wall time of the shared batches.
             "episodes_per_s": float(len(jobs) / max(wall, 1e-9)),

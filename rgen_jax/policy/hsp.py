@@ -11,7 +11,9 @@ Every environment is in its own stage and phase:
   skill (1): the stage's skill policy acts (OSC) until the stage terminates: the hand-crafted
       predicate (the main results) or the learned classifier (an option); then the next stage.
       With fine-tuned skills (ReinforceGen), a fine-tuned stage's action is the BC skill's
-      plus its residual (`rgen_jax.rl`), clipped to [-1, 1];
+      plus its residual (`rgen_jax.rl`), clipped to [-1, 1]; with fine-tuned terminations
+      (section 4.3), a hand-crafted termination whose success predictor p_i(s) is at most
+      `reject_threshold` (0.4) is rejected and the skill goes on;
   done (2): all stages ended; the arm holds.
 One control step for the whole batch (`step`) runs the predictions per environment (vmap), then
 the planner for just the environments that need a plan (gathered into chunks of `plan_chunk`,
@@ -39,6 +41,8 @@ from rgen_jax.sim import env as env_lib
 from rgen_jax.sim import wrappers
 
 CONNECT, SKILL, DONE = 0, 1, 2
+# The success predictors' one input: the privileged state vector (`state_vector`).
+SUCCESS_INPUT = "state"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +51,8 @@ class HSPConfig:
     replan_threshold: pose distance (App. D) that triggers a replan (paper: 0.05).
     settle_steps: control steps the connect phase waits after its last joint target.
     term_threshold: learned termination fires above this probability.
+    reject_threshold: a fine-tuned termination is rejected where the stage's success predictor
+      p_i(s) is at most this (paper: 0.4).
     selection: source selection of the privileged teacher ("random" or "nearest").
     nearest_k: the k of "nearest".
     plan_chunk: environments planned per vmapped planner call. A step plans only the
@@ -58,6 +64,7 @@ class HSPConfig:
     replan_threshold: float = 0.05
     settle_steps: int = 5
     term_threshold: float = 0.5
+    reject_threshold: float = 0.4
     selection: str = "random"
     nearest_k: int = 3
     plan_chunk: int = 128
@@ -72,29 +79,41 @@ class Mode:
       priv_pose: () bool the privileged teacher predicts initiation poses (HSP-Priv).
       replan: () bool real-time replanning with the learned predictor (HSP + Replan).
       learned_term: () bool the learned termination classifier ends skills.
-      finetuned: () bool fine-tuned stages add their residual to the skill (ReinforceGen).
+      finetuned: () bool the fine-tuned models act where they exist (ReinforceGen): skills add
+        their residual, the distilled pose predictor replaces the BC one, and the learned
+        termination is the classifier trained on fine-tuned rollouts.
+      term_ft: () bool fine-tuned terminations: the stages with a success predictor reject
+        hand-crafted terminations it scores at most `reject_threshold`.
     """
 
     priv_pose: jax.Array
     replan: jax.Array
     learned_term: jax.Array
     finetuned: jax.Array
+    term_ft: jax.Array
 
 
-MODE_FLAGS = ("priv_pose", "replan", "learned_term", "finetuned")
+MODE_FLAGS = ("priv_pose", "replan", "learned_term", "finetuned", "term_ft")
 
 
-def mode(priv_pose=False, replan=False, learned_term=False, finetuned=False) -> Mode:
-    return Mode(*(jnp.asarray(x, bool) for x in (priv_pose, replan, learned_term, finetuned)))
+def mode(priv_pose=False, replan=False, learned_term=False, finetuned=False,
+         term_ft=False) -> Mode:  # fmt: skip
+    flags = (priv_pose, replan, learned_term, finetuned, term_ft)
+    return Mode(*(jnp.asarray(x, bool) for x in flags))
 
 
+# The paper's Table 1 rows, then its ablations: termination fine-tuning alone on HSP-Priv
+# (section 5.3) and learned terminations (App. F: BC-trained for HSP, trained on ReinforceGen
+# rollouts for ReinforceGen).
 VARIANTS = {
     "hsp_priv": dict(priv_pose=True),
     "hsp": dict(),
     "hsp_replan": dict(replan=True),
+    "reinforcegen_priv": dict(priv_pose=True, finetuned=True, term_ft=True),
+    "reinforcegen": dict(replan=True, finetuned=True, term_ft=True),
+    "hsp_priv_term_ft": dict(priv_pose=True, term_ft=True),
     "hsp_replan_learned_term": dict(replan=True, learned_term=True),
-    "reinforcegen_priv": dict(priv_pose=True, finetuned=True),
-    "reinforcegen": dict(replan=True, finetuned=True),
+    "reinforcegen_learned_term": dict(replan=True, finetuned=True, learned_term=True),
 }
 # Variants that need fine-tuned skills (`Models.residual`).
 FINETUNED_VARIANTS = tuple(k for k, v in VARIANTS.items() if v.get("finetuned"))
@@ -116,10 +135,13 @@ class HSPState:
       grip: () float32 gripper command held during connect (last skill command).
       src: () int32 source demo the privileged teacher carries (per stage).
       stage_done: (K,) bool stages that terminated.
+      end_state: (K, D) the privileged state (`nets.STATE_LOWDIM`) at the step each stage
+        terminated (zeros where it did not): the success predictors' inputs.
       success: () bool the task succeeded at some step.
       unstable: () bool the simulation blew up at some step.
       steps: () int32 control steps until success (or so far).
-      plans, plan_failures, replans: () int32 counters.
+      plans, plan_failures, replans, rejections: () int32 counters (rejections: hand-crafted
+        terminations the success predictor turned down).
       rng: PRNG key.
     """
 
@@ -134,13 +156,36 @@ class HSPState:
     grip: jax.Array
     src: jax.Array
     stage_done: jax.Array
+    end_state: jax.Array
     success: jax.Array
     unstable: jax.Array
     steps: jax.Array
     plans: jax.Array
     plan_failures: jax.Array
     replans: jax.Array
+    rejections: jax.Array
     rng: jax.Array
+
+
+@struct.dataclass
+class Records:
+    """Observations sampled along rollouts (`HSP.rollout(record=R)`), R slots per environment.
+
+    Attributes:
+      obs: the models' inputs, key -> (R, ...).
+      pose: (R, 4, 4) the privileged teacher's initiation pose of the step's stage (with the
+        source the teacher chose at the stage's start): the pose distillation's label.
+      label: (R,) bool the stage's hand-crafted termination holds (the termination classifier's
+        label).
+      stage: (R,) int32 the stage.
+      valid: (R,) bool the slot holds a sample.
+    """
+
+    obs: dict
+    pose: jax.Array
+    label: jax.Array
+    stage: jax.Array
+    valid: jax.Array
 
 
 @struct.dataclass
@@ -151,12 +196,21 @@ class Models:
       pose, skill, term: stacked `nnx.State`s of the initiation, skill and termination models.
       residual: None, or the fine-tuned skills' residual actors stacked over the K stages
         (`rgen_jax.rl.drq.deployed`); a stage that was not fine-tuned has a zero residual.
+      pose_ft: None, or the distilled pose predictors (`rgen_jax.rl.distill`).
+      term_ft: None, or the termination classifiers trained on fine-tuned rollouts.
+      success: None, or the success predictors p_i(s) (graphdef `nets.SUCCESS`), with
+      success_on: (K,) bool the stages whose terminations they fine-tune.
+    The fine-tuned models act only under `Mode.finetuned` (`Mode.term_ft` for `success`).
     """
 
     pose: nnx.State
     skill: nnx.State
     term: nnx.State
     residual: Any = None
+    pose_ft: Any = None
+    term_ft: Any = None
+    success: Any = None
+    success_on: Any = None
 
 
 class HSP:
@@ -168,7 +222,8 @@ class HSP:
         tracks success itself); observations must carry the models' input keys.
       sources: skill segments of the source demos (`build_sources(..., skill_only=True)`),
         for the privileged teacher.
-      graphdefs: {"pose", "skill", "term"} -> the models' `nnx.GraphDef`.
+      graphdefs: {"pose", "skill", "term"} -> the models' `nnx.GraphDef` (+ "success", the
+        success predictors', with fine-tuned terminations).
       net_config: the models' architecture (GMM sizes).
       config: runtime settings.
       residual: the residual agent (`rgen_jax.rl.drq.DrQ`) whose actors `Models.residual`
@@ -199,8 +254,11 @@ class HSP:
         b = self.ref_bodies[jnp.minimum(k, self.n_stages - 1)]
         return geometry.pose_matrix(data.xpos[b], data.xmat[b].reshape(3, 3))
 
-    def teacher_pose(self, rng: jax.Array, data, k: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """I^Priv: (source index, initiation pose) of stage k carried to the object's pose."""
+    def teacher_pose(
+        self, rng: jax.Array, data, k: jax.Array, keep: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array]:
+        """I^Priv: (source index, initiation pose) of stage k carried to the object's pose;
+        `keep` >= 0 uses that source instead of selecting one."""
         cfg = self.config
         k = jnp.minimum(k, self.n_stages - 1)
         s, seg = src_lib.transformed_segment(
@@ -211,11 +269,24 @@ class HSP:
             cfg.selection,
             cfg.nearest_k,
             src_lib.held_in_hand(self.sources, data, self.env.robot.eef_site, self.ref_bodies, k),
+            keep,
         )
         return s, seg[0]
 
     def handcrafted_termination(self, data, k: jax.Array) -> jax.Array:
         return jax.lax.switch(jnp.minimum(k, self.n_stages - 1), self._terms, data)
+
+    def success_prob(self, models: Models, obs: dict, k: jax.Array) -> jax.Array:
+        """p_k(s): the success predictor's probability that the task succeeds if stage k
+        terminates in this state."""
+        state = {SUCCESS_INPUT: state_vector(obs)}
+        return jax.nn.sigmoid(self._apply(nets.SUCCESS, models.success, state, k)[0])
+
+    def rejects(self, models: Models, obs: dict, k: jax.Array) -> jax.Array:
+        """The fine-tuned termination's veto: stage k has a success predictor and it scores
+        this state at most `reject_threshold` (T_i(s) = T^r_i(s) [p_i(s) > eps])."""
+        on = jnp.asarray(models.success_on)[jnp.minimum(k, self.n_stages - 1)]
+        return reject_rule(self.success_prob(models, obs, k), on, self.config.reject_threshold)
 
     def init(self, rng: jax.Array, state: env_lib.State) -> HSPState:
         """The policy state at an episode's start (stage 0, about to predict)."""
@@ -233,25 +304,34 @@ class HSP:
             grip=jnp.asarray(-1.0),
             src=z,
             stage_done=jnp.zeros(self.n_stages, bool),
+            end_state=jnp.zeros((self.n_stages, state_size(state.obs))),
             success=jnp.zeros((), bool),
             unstable=jnp.zeros((), bool),
             steps=z,
             plans=z,
             plan_failures=z,
             replans=z,
+            rejections=z,
             rng=rng,
         )
 
     def _predict(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
         """Initiation pose at a stage's start; with replanning, a fresh prediction every step."""
         rng, rng_t = jax.random.split(h.rng)
+
         # The learned predictor runs only where it is used (with one Mode for the batch this
         # stays a real branch under vmap and HSP-Priv pays for no pose network).
-        T_learned = jax.lax.cond(
-            md.priv_pose,
-            lambda: jnp.eye(4),
-            lambda: nets.decode_pose(self._apply(nets.POSE, models.pose, s.obs, h.stage)),
-        )
+        def learned():
+            def pose(stacked):
+                return nets.decode_pose(self._apply(nets.POSE, stacked, s.obs, h.stage))
+
+            if models.pose_ft is None:
+                return pose(models.pose)
+            return jax.lax.cond(
+                md.finetuned, lambda: pose(models.pose_ft), lambda: pose(models.pose)
+            )
+
+        T_learned = jax.lax.cond(md.priv_pose, lambda: jnp.eye(4), learned)
         src, T_priv = self.teacher_pose(rng_t, s.data, h.stage)
         start = h.need_pose & (h.phase == CONNECT)
         T_start = jnp.where(md.priv_pose, T_priv, T_learned)
@@ -299,18 +379,31 @@ class HSP:
         cfg = self.config
         t = jnp.where(h.phase == CONNECT, h.t + 1, h.t)
         arrived = (h.phase == CONNECT) & (t >= h.needed + cfg.settle_steps)
-        learned = jax.lax.cond(
-            md.learned_term,
-            lambda: (
-                jax.nn.sigmoid(self._apply(nets.TERM, models.term, s.obs, h.stage)[0])
-                > cfg.term_threshold
-            ),
-            lambda: jnp.zeros((), bool),
-        )
-        term = jnp.where(md.learned_term, learned, self.handcrafted_termination(s.data, h.stage))
-        ended = (h.phase == SKILL) & term
+
+        def classifier():
+            def prob(stacked):
+                return jax.nn.sigmoid(self._apply(nets.TERM, stacked, s.obs, h.stage)[0])
+
+            if models.term_ft is None:
+                return prob(models.term) > cfg.term_threshold
+            p = jax.lax.cond(md.finetuned, lambda: prob(models.term_ft), lambda: prob(models.term))
+            return p > cfg.term_threshold
+
+        learned = jax.lax.cond(md.learned_term, classifier, lambda: jnp.zeros((), bool))
+        hand = self.handcrafted_termination(s.data, h.stage)
+        reject = jnp.zeros((), bool)
+        if models.success is not None:
+            reject = jax.lax.cond(
+                md.term_ft, lambda: self.rejects(models, s.obs, h.stage), lambda: reject
+            )
+        term = jnp.where(md.learned_term, learned, hand & ~reject)
+        in_skill = h.phase == SKILL
+        ended = in_skill & term
+        rejected = in_skill & ~md.learned_term & hand & reject
         stage = h.stage + ended.astype(jnp.int32)
-        stage_done = h.stage_done | (ended & (jnp.arange(self.n_stages) == h.stage))
+        this = jnp.arange(self.n_stages) == h.stage
+        stage_done = h.stage_done | (ended & this)
+        end_state = jnp.where((ended & this)[:, None], state_vector(s.obs), h.end_state)
         phase = jnp.where(arrived, SKILL, h.phase)
         phase = jnp.where(ended, jnp.where(stage >= self.n_stages, DONE, CONNECT), phase)
         success = h.success | s.info["success"]
@@ -320,6 +413,8 @@ class HSP:
             stage=stage,
             phase=phase,
             stage_done=stage_done,
+            end_state=end_state,
+            rejections=h.rejections + rejected.astype(jnp.int32),
             need_pose=h.need_pose | (ended & (stage < self.n_stages)),
             success=success,
             unstable=h.unstable | s.info["unstable"],
@@ -385,9 +480,9 @@ class HSP:
         fn = jax.vmap(lambda mm, hh, ss: self._advance(models, mm, hh, ss), in_axes=(axis, 0, 0))
         return fn(md, h, s)
 
-    def step(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
-        """One control step of the batch: (h (B,), s (B,)) -> (h, s); `md` one variant for the
-        batch or one per environment (`predict_batch`)."""
+    def act_batch(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
+        """Predict, plan, act and step the environments: (h, s) -> (h before the phase
+        transitions, s after the step)."""
         h = self.predict_batch(models, md, h, s)
         h = self._plan_batch(h, s)
         axis = 0 if jnp.ndim(md.priv_pose) else None
@@ -395,8 +490,32 @@ class HSP:
             lambda mm, hh, ss: self._act(models, mm, hh, ss), in_axes=(axis, 0, 0)
         )(md, h, s)
         s = jax.vmap(lambda ss, a: self.env.step(ss, a, env_lib.MIXED))(s, action)
-        h = self.advance_batch(models, md, h, s)
         return h, s
+
+    def step(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
+        """One control step of the batch: (h (B,), s (B,)) -> (h, s); `md` one variant for the
+        batch or one per environment (`predict_batch`)."""
+        h, s = self.act_batch(models, md, h, s)
+        return self.advance_batch(models, md, h, s), s
+
+    def sample(self, h: HSPState, s: env_lib.State) -> Records:
+        """One environment's record of the step that led to `s` (h: the policy state that
+        acted), one slot: the models' inputs, the teacher's pose of the stage (its source kept)
+        and the stage's hand-crafted termination."""
+        keys = self.net_config.cameras + self.net_config.lowdim
+        _, pose = self.teacher_pose(h.rng, s.data, h.stage, keep=h.src)
+        return Records(
+            obs={k: s.obs[k] for k in keys},
+            pose=pose,
+            label=self.handcrafted_termination(s.data, h.stage),
+            stage=h.stage,
+            valid=jnp.ones((), bool),
+        )
+
+    def empty_records(self, s: env_lib.State, slots: int) -> Records:
+        """`slots` empty record slots of one environment (`s`: its state, for the shapes)."""
+        one = jax.eval_shape(lambda: self.sample(self.init(jax.random.PRNGKey(0), s), s))
+        return jax.tree.map(lambda x: jnp.zeros((slots, *x.shape), x.dtype), one)
 
     def rollout(
         self,
@@ -407,13 +526,18 @@ class HSP:
         trace: int = 0,
         progress_every: int = 0,
         capture: jax.Array | int = -1,
+        record: int = 0,
     ):
         """Episodes from fresh resets for `keys` (B, 2) under `md` (one variant, or one per
         environment). Returns the final policy states; for the first `trace` environments, qpos
-        per step (T, trace, nq) for videos (None without); and, per environment, the state at the
+        per step (T, trace, nq) for videos (None without); per environment, the state at the
         first step of stage `capture`'s skill phase: (env state (B,), policy state (B,), found
         (B,) bool), found False where the episode never got there stably (`capture` is traced,
-        so collecting a stage's start states and evaluating run one compiled program; -1: none).
+        so collecting a stage's start states and evaluating run one compiled program; -1: none);
+        and with `record` > 0, per environment `record` connect steps and `record` skill steps
+        drawn uniformly from its episode (reservoir sampling, stable steps only): {"connect":
+        Records (B, record), "skill": Records (B, record)}, else None. The connect records are
+        the pose distillation's data, the skill records the termination classifier's.
         With `progress_every` > 0 the host prints the step and the successes so far every that
         many steps (a batch can run for minutes)."""
 
@@ -424,10 +548,33 @@ class HSP:
 
         s, h = jax.vmap(reset)(keys)
         found = jnp.zeros(keys.shape[0], bool)
+        recs = None
+        if record:
+            empty = jax.vmap(lambda ss: self.empty_records(ss, record))(s)
+            zero = jnp.zeros(keys.shape[0], jnp.int32)
+            recs = {"connect": (empty, zero), "skill": (empty, zero)}
+
+        def keep_records(recs, h_act, s2, t):
+            item = jax.vmap(self.sample)(h_act, s2)
+            stable = ~s2.info["unstable"]
+            eligible = {
+                "connect": (h_act.phase == CONNECT) & ~h_act.need_pose & stable,
+                "skill": (h_act.phase == SKILL) & stable,
+            }
+            out = {}
+            for i, (name, (buf, n)) in enumerate(recs.items()):
+                keys_t = jax.vmap(lambda r, i=i: jax.random.fold_in(jax.random.fold_in(r, t), i))(
+                    h_act.rng
+                )
+                out[name] = jax.vmap(reservoir_add)(buf, n, keys_t, eligible[name], item)
+            return out
 
         def body(carry, t):
-            h, s, found, keep_s, keep_h = carry
-            h2, s2 = self.step(models, md, h, s)
+            h, s, found, keep_s, keep_h, recs = carry
+            h_act, s2 = self.act_batch(models, md, h, s)
+            if record:
+                recs = keep_records(recs, h_act, s2, t)
+            h2 = self.advance_batch(models, md, h_act, s2)
             new = (
                 ~found
                 & (h.phase == CONNECT)
@@ -442,11 +589,43 @@ class HSP:
                     lambda: jax.debug.callback(_print_progress, t + 1, h2.success, horizon=horizon),
                     lambda: None,
                 )
-            return (h2, s2, found | new, keep_s, keep_h), (s2.data.qpos[:trace] if trace else None)
+            carry = (h2, s2, found | new, keep_s, keep_h, recs)
+            return carry, (s2.data.qpos[:trace] if trace else None)
 
-        carry = (h, s, found, s, h)
-        (h, _, found, keep_s, keep_h), qpos = jax.lax.scan(body, carry, jnp.arange(horizon))
-        return h, qpos, (keep_s, keep_h, found)
+        carry = (h, s, found, s, h, recs)
+        (h, _, found, keep_s, keep_h, recs), qpos = jax.lax.scan(body, carry, jnp.arange(horizon))
+        if recs is not None:
+            recs = {name: buf for name, (buf, _) in recs.items()}
+        return h, qpos, (keep_s, keep_h, found), recs
+
+
+def reservoir_add(buf, n: jax.Array, rng: jax.Array, eligible: jax.Array, item):
+    """Reservoir sampling into one environment's R slots: after n eligible items the slots
+    hold a uniform sample of min(n, R) of them (the i-th item replaces a random slot with
+    probability R / i). Returns (buffer, count)."""
+    slots = jax.tree.leaves(buf)[0].shape[0]
+    n = n + eligible.astype(jnp.int32)
+    j = jax.random.randint(rng, (), 0, jnp.maximum(n, 1))
+    slot = jnp.where(n <= slots, n - 1, j)
+    write = eligible & (slot < slots)
+    slot = jnp.clip(slot, 0, slots - 1)
+    buf = jax.tree.map(lambda b, x: b.at[slot].set(jnp.where(write, x, b[slot])), buf, item)
+    return buf, n
+
+
+def state_vector(obs: dict) -> jax.Array:
+    """The privileged state of one environment (`nets.STATE_LOWDIM`), one float32 vector."""
+    return nets.lowdim_vector(obs, nets.STATE_LOWDIM)
+
+
+def state_size(obs: dict) -> int:
+    return int(sum(np.prod(jnp.shape(obs[k])) for k in nets.STATE_LOWDIM))
+
+
+def reject_rule(p_success: jax.Array, on: jax.Array, threshold: float = 0.4) -> jax.Array:
+    """The paper's termination fine-tuning (section 4.3): a hand-crafted termination is
+    rejected where the stage's predictor is on and scores it at most `threshold`."""
+    return on & (p_success <= threshold)
 
 
 def chunk_lanes(

@@ -25,6 +25,13 @@ from flax import nnx
 from rgen_jax import geometry
 
 POSE, SKILL, TERM = "pose", "skill", "term"
+# The termination fine-tuning's success predictor p_i(s): a TERM head on the privileged state.
+SUCCESS = "success"
+
+# Low-dimensional inputs: the privileged state (proprioception + object poses) and the
+# proprioception that image models see beside their cameras.
+STATE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
+IMAGE_LOWDIM = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 
 
 class Stat(nnx.Variable):

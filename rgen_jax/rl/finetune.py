@@ -103,15 +103,20 @@ def finetune_stage(
     in_std=None,
     log=print,
     progress: bool = True,
+    init_agent: drq_lib.AgentState | None = None,
 ) -> tuple[drq_lib.DrQ, drq_lib.AgentState, list[dict]]:
     """Train a residual on `env` into `out_dir` (resuming a checkpoint there); returns the
     agent, its final state and the evaluation history. `in_mean` / `in_std` normalise the
-    low-dimensional inputs (the base model's statistics)."""
+    low-dimensional inputs (the base model's statistics). `init_agent`: start from this agent
+    state (a earlier fine-tuning's, `final_agent`) instead of a fresh one; the replay starts
+    empty either way."""
     config.validate()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng_agent, rng_loop, rng_eval = jax.random.split(jax.random.PRNGKey(config.seed), 3)
     agent, agent_state = drq_lib.make(agent_config, lowdim_size, rng_agent, in_mean, in_std)
+    if init_agent is not None:
+        agent_state = init_agent
     trainer = loop_lib.Trainer(env, agent, loop_config)
     abstract = jax.eval_shape(trainer.init, rng_loop, agent_state)
     restored = restore_state(out / "state", abstract)
@@ -173,6 +178,22 @@ def finetune_stage(
     (out / "history.json").write_text(json.dumps(history, indent=2))
     plot_history(out / "curves.png", history)
     return agent, ls.agent, history
+
+
+def final_agent(
+    out_dir, env: loop_lib.ResidualEnv, agent_config: drq_lib.DrQConfig,
+    loop_config: loop_lib.LoopConfig, lowdim_size: int, in_mean=None, in_std=None,
+) -> drq_lib.AgentState:  # fmt: skip
+    """The agent state (actor, critic, targets, optimisers) of a finished `finetune_stage`
+    in `out_dir`, for training on from it."""
+    agent, agent_state = drq_lib.make(agent_config, lowdim_size, jax.random.PRNGKey(0),
+                                      in_mean, in_std)  # fmt: skip
+    trainer = loop_lib.Trainer(env, agent, loop_config)
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), agent_state)
+    restored = restore_state(pathlib.Path(out_dir) / "state", abstract)
+    if restored is None:
+        raise FileNotFoundError(f"no fine-tuning checkpoint in {out_dir}/state")
+    return restored[0].agent
 
 
 def plot_history(path: str | pathlib.Path, history: list[dict]) -> pathlib.Path:

@@ -59,7 +59,7 @@ def collect_starts(
     kept, total, tried = [], 0, 0
     for i in range(max_batches):
         keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), i), batch)
-        _, _, (env_s, hsp_s, found) = jax.device_get(rollout(models, per_env, keys, stage))
+        _, _, (env_s, hsp_s, found), _ = jax.device_get(rollout(models, per_env, keys, stage))
         found = np.asarray(found)
         tried += batch
         if found.any():
@@ -91,10 +91,17 @@ def base_skill(policy: hsp_lib.HSP, skill_state: nnx.State, stage: int):
 
 
 def skill_env(
-    policy: hsp_lib.HSP, models: hsp_lib.Models, stage: int, starts: Starts, budget: int
+    policy: hsp_lib.HSP,
+    models: hsp_lib.Models,
+    stage: int,
+    starts: Starts,
+    budget: int,
+    term_ft: bool = False,
 ) -> loop.ResidualEnv:
     """Stage `stage`'s skill as a `ResidualEnv`: resets from `starts`, the base policy is the
-    stage's BC skill, success is the stage's hand-crafted termination."""
+    stage's BC skill, success is the stage's hand-crafted termination; with `term_ft`, the
+    fine-tuned termination (a hand-crafted one that the stage's success predictor rejects
+    neither rewards nor ends the episode)."""
     pool = starts.env
     n = len(starts)
     keys = policy.net_config.cameras + policy.net_config.lowdim
@@ -108,7 +115,10 @@ def skill_env(
 
     def step(s, action):
         s = policy.env.step(s, action, env_lib.OSC)
-        return s, policy.handcrafted_termination(s.data, stage), s.info["unstable"]
+        done = policy.handcrafted_termination(s.data, stage)
+        if term_ft:
+            done = done & ~policy.rejects(models, s.obs, jnp.asarray(stage))
+        return s, done, s.info["unstable"]
 
     return loop.ResidualEnv(
         reset=reset,

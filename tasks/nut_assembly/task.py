@@ -77,6 +77,7 @@ class NutAssembly(Task):
     placed = (None, None, "square_nut", "round_nut")
     horizon = 500
     finetune_skills = ("insert_square_nut", "grasp_round_nut")  # the paper's Table 6
+    distill_stages = ("grasp_square_nut", "grasp_round_nut")
     variants = ("D0", "D2")
 
     def resolve(self, model: mujoco.MjModel) -> None:

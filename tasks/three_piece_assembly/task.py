@@ -67,6 +67,7 @@ class ThreePieceAssembly(Task):
     objects = ("base", "piece_1", "piece_2")
     horizon = 500
     finetune_skills = ("insert_1", "place_2")  # the paper's Table 6
+    finetune_terms = ("grasp_1", "insert_1", "grasp_2", "place_2")
     cameras = ("agentview", "robot0_eye_in_hand")
 
     def resolve(self, model: mujoco.MjModel) -> None:
