@@ -263,12 +263,11 @@ def test_fine_tuned_termination_rejects_what_the_success_predictor_doubts(setup)
     assert h.end_state.shape == (K, size)
     policy._terms, saved = [lambda d: jnp.ones((), bool)] * K, policy._terms
     try:
-        for p, on, term_ft, rejected in [(0.3, True, True, True), (0.6, True, True, False),
-                                         (0.3, False, True, False), (0.3, True, False, False)]:  # fmt: skip
+        cases = [(0.3, True, True, True), (0.6, True, True, False),
+                 (0.3, False, True, False), (0.3, True, False, False)]  # fmt: skip
+        for p, on, term_ft, rejected in cases:
             logit = float(np.log(p / (1 - p)))
-            gd, success = _stack(
-                [_constant_term_model(logit, (hsp_lib.SUCCESS_INPUT,), size)] * K
-            )
+            gd, success = _stack([_constant_term_model(logit, (hsp_lib.SUCCESS_INPUT,), size)] * K)
             policy.graphdefs[nets.SUCCESS] = gd
             m = models.replace(success=success, success_on=jnp.asarray([on] * K))
             out = jax.jit(policy._advance)(m, hsp_lib.mode(term_ft=term_ft), h, state)

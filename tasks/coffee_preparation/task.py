@@ -113,7 +113,8 @@ class CoffeePreparation(Task):
     )
     placed = (None, "coffee_machine_root", "mug")  # robosuite's order; the pod goes in the drawer
     horizon = 800
-    finetune_skills = ("place_mug_open_lid", "open_drawer", "grasp_pod", "insert_close")  # the paper's Table 6
+    # The paper's Table 6.
+    finetune_skills = ("place_mug_open_lid", "open_drawer", "grasp_pod", "insert_close")
 
     def resolve(self, model: mujoco.MjModel) -> None:
         self.mug_body = model.body("mug").id
