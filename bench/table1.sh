@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Table 1 on one GPU: per task, the whole pipeline (train.py: source demos -> skill-mode
-# generation -> behaviour cloning, then evaluate.py over the HSP variants), every task as its own
+# generation -> behaviour cloning -> pose distillation -> skill RL -> termination fine-tuning ->
+# skill RL again where Table 6 asks, then evaluate.py over the five variants; `python
+# bench/table1_table.py runs/*/eval_EPISODESx1` prints the table), every task as its own
 # job beside the others. Runs longer than a device call, so start it detached and poll:
 #
 #   setsid bash bench/table1.sh LOG_DIR EPISODES TASK[:KEY=VALUE,...] ... &
@@ -50,7 +52,8 @@ for spec in "$@"; do
       done
     fi
     t0=$SECONDS
-    python3 train.py --task "$task" --steps source,generate,train "${sets[@]}" &&
+    python3 train.py --task "$task" --steps source,generate,train,distill,finetune,terms,refine \
+      "${sets[@]}" &&
       t1=$SECONDS &&
       python3 evaluate.py --run "runs/$task" --episodes "$episodes" --seeds 1 \
         --out "runs/$task/eval_${episodes}x1"

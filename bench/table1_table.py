@@ -1,7 +1,7 @@
 """The paper's Table 1 from finished runs: success (%) per variant and task, ours beside the
 paper's, with each cell's 95 % interval and the overall mean over the tasks present.
 
-python bench/table1_table.py runs/threading runs/coffee ... [--out table1.md]
+python bench/table1_table.py runs/threading runs/coffee/eval_500x1 ... [--out table1.md]
 """
 
 import argparse
@@ -41,14 +41,17 @@ def table(results: dict[str, dict]) -> str:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", help="run directories (train.py --run)")
+    p.add_argument("runs", nargs="+", help="run directories (train.py --run; their eval/) or "
+                   "evaluation directories (evaluate.py --out)")  # fmt: skip
     p.add_argument("--out", help="also write the table here")
     args = p.parse_args(argv)
     results = {}
     for run in map(pathlib.Path, args.runs):
-        path = run / "eval" / "results.json"
+        path = run / "results.json"
         if not path.exists():
-            raise SystemExit(f"error: {path} missing: evaluate the run first")
+            path = run / "eval" / "results.json"
+        if not path.exists():
+            raise SystemExit(f"error: no results.json in {run} or {run / 'eval'}: evaluate first")
         data = json.loads(path.read_text())
         results[data["meta"]["task"]] = data["results"]
     md = table(results)

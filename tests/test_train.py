@@ -17,17 +17,22 @@ import train
 from rgen_jax import pipeline
 from rgen_jax.demos import hdf5
 from rgen_jax.policy import checkpoint
+from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
+from rgen_jax.rl import distill
 
 # One generated demo keeps the CPU run short: generation stops after its first batch of four
 # attempts, which at D0 with this seed all succeed. The evaluation runs the teacher's variants
 # (one plan per stage): the learned predictor of one demo replans at most steps, seconds each on
 # a CPU (replanning has its own tests in test_hsp.py). Every stage gets both distillation
 # iterations and fine-tuned terminations, so the thread skill is fine-tuned again (the refine
-# step, which the paper's Table 6 asks for on Three Piece Assembly).
+# step, which the paper's Table 6 asks for on Three Piece Assembly). Two evaluation jobs make
+# every rollout batch two episodes: one batch per distillation iteration, termination
+# fine-tuning and start-state collection.
 SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1",
          "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
-         "--set", "term_stages=all"]  # fmt: skip
+         "--set", "term_stages=all", "--set", "distill_episodes=2", "--set", "term_episodes=2",
+         "--set", "rl_pool=2"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +130,15 @@ def test_table1_summary_reads_a_finished_run(smoke_run):
     assert set(row["results"]) == {"hsp_priv", "reinforcegen_priv"}
     assert row["finetune"]["thread"]["before"]["env_steps"] == 0
     assert row["generate"] == json.loads((smoke_run / "generated.stats.json").read_text())
+    assert set(row["distill"]) == {"grasp_needle", "thread", "wall_s"} and "terms" in row
+    # Table 1 from the run: ours beside the paper's, with the Wilson interval of 1 episode.
+    script = script.with_name("table1_table.py")
+    table = subprocess.run([sys.executable, str(script), str(smoke_run)], capture_output=True,
+                           text=True, check=True).stdout  # fmt: skip
+    lines = table.splitlines()
+    assert lines[0].startswith("| success (%), ours (paper) | Nut Assem. | Threading |")
+    assert "| HSP-Priv | - (86.20) | 0.0 [0.0, 79.3] (54.27) |" in table
+    assert lines[3].startswith("| ReinforceGen-Priv |") and lines[-1].endswith("- (84.60) |")
 
 
 @pytest.mark.slow
@@ -254,3 +268,59 @@ def test_bad_flags_fail_cleanly(tmp_path, capsys):
     assert "made with other settings" in capsys.readouterr().err
     assert evaluate.main(["--run", str(tmp_path / "missing")]) == 2
     assert "not a run directory" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_second_distillation_iteration_trains_on_the_students_own_rollouts(
+    smoke_run, tmp_path, monkeypatch
+):
+    """The distill step's wiring: iteration 1 rolls out with the teacher planning, iteration
+    2 with the first-iteration students predicting (`distill_rollout`), and the second
+    iteration trains on the teacher's samples plus the states of the students' own rollouts
+    (rollouts stood in by records whose `object` marks the iteration)."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(smoke_run, run_dir, ignore=shutil.ignore_patterns("pose_distilled"))
+    cfg = pipeline.load_config(run_dir)
+    run = pipeline.Run(run_dir, cfg)
+    task = tasks.make("threading", "D0")
+    policy, _ = pipeline.load_policy(run, task)
+    monkeypatch.setattr(pipeline, "_shared_rollout", lambda *a, **k: (policy, None, 2))
+    demos, _ = hdf5.read_demos(run.generated)
+    rollouts, trained = [], []
+
+    def fake_collect(rollout, models, flags, episodes, batch, seed, log=print):
+        mark = float(len(rollouts))  # 0: iteration 1's rollouts, 1: iteration 2's
+        rollouts.append((dict(flags), models.pose))
+        slots = 4
+        obs = {k: np.repeat(np.asarray(demos[0]["obs"][k])[:1][None], slots, 1).repeat(
+            episodes, 0) for k in policy.net_config.lowdim}  # fmt: skip
+        obs["object"] = np.full_like(obs["object"], mark)
+        recs = hsp_lib.Records(obs=obs, pose=np.tile(np.eye(4, dtype=np.float32),
+                                                     (episodes, slots, 1, 1)),
+                               label=np.zeros((episodes, slots), bool),
+                               stage=np.tile(np.arange(slots) % 2, (episodes, 1)),
+                               valid=np.ones((episodes, slots), bool))  # fmt: skip
+        return None, {"connect": recs, "skill": recs}
+
+    def fake_train(model, samples, config, log=None):
+        trained.append(np.unique(samples["obs"]["object"]).tolist())
+        model.pos_mean[...] = jnp.full(3, float(len(trained)))  # marks the trained model
+        return model, []
+
+    monkeypatch.setattr(distill, "collect", fake_collect)
+    monkeypatch.setattr(distill, "train_student", fake_train)
+    pipeline.step_distill(run, task, log=lambda s: None)
+    (flags_1, pose_1), (flags_2, pose_2) = rollouts
+    assert flags_1 == hsp_lib.VARIANTS["hsp_priv"]
+    assert flags_2 == hsp_lib.VARIANTS[cfg.distill_rollout] and not flags_2.get("priv_pose")
+    # The students' rollouts predict with the first iteration's models (marked 1 and 2).
+    np.testing.assert_array_equal(jax.tree.leaves(pose_2["pos_mean"])[0][:, 0], [1.0, 2.0])
+    assert not np.isin(jax.tree.leaves(pose_1["pos_mean"])[0][:, 0], [1.0, 2.0]).any()
+    # Iteration 1 trains each stage on the teacher's rollouts, iteration 2 (every stage in this
+    # run) on them and the students' own.
+    assert trained == [[0.0], [0.0], [0.0, 1.0], [0.0, 1.0]]
+    report = json.loads((run_dir / "distill" / "report.json").read_text())
+    # Two grasp slots per episode; episode 0 of the students' two is held out.
+    assert report["grasp_needle"]["student_samples"] == 2
+    assert report["grasp_needle"]["held_out_samples"] == 2
+    assert (run_dir / "models" / "pose_distilled").exists()

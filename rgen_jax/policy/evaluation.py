@@ -177,7 +177,8 @@ def write_tables(results: dict, out_dir: str | pathlib.Path, meta: dict) -> dict
     stage_names = list(next(iter(results.values()))["stage_success"]) if results else []
     header = ["variant", "success %", "95 % CI", "episodes"]
     header += [f"{s} %" for s in stage_names]
-    header += ["mean steps (success)", "plans / ep", "plan failures / ep", "unstable", "eps / s"]
+    header += ["mean steps (success)", "plans / ep", "plan failures / ep", "rejections / ep",
+               "unstable", "eps / s"]  # fmt: skip
     rows = []
     for v, r in results.items():
         steps = r["mean_steps_success"]
@@ -191,6 +192,7 @@ def write_tables(results: dict, out_dir: str | pathlib.Path, meta: dict) -> dict
                 "-" if steps is None else f"{steps:.1f}",
                 f"{r['plans_per_episode']:.2f}",
                 f"{r['plan_failures_per_episode']:.2f}",
+                f"{r.get('rejections_per_episode', 0.0):.2f}",
                 str(r["unstable"]),
                 f"{r['episodes_per_s']:.1f}",
             ]
