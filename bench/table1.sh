@@ -8,8 +8,8 @@
 #   setsid bash bench/table1.sh LOG_DIR EPISODES TASK[:KEY=VALUE,...] ... &
 #   # LOG_DIR/<task>.log per task; LOG_DIR/done once every job has ended
 #
-# Each task's KEY=VALUE pairs are --set overrides for train.py (obs=state, bc_steps=5000 are
-# always set: privileged-state observations, the measured schedule); source=PATH passes
+# Each task's KEY=VALUE pairs are --set overrides for train.py (bc_steps=5000, the measured
+# schedule, is set first; observations are the paper's images unless obs=state); source=PATH passes
 # --source PATH (existing source demos instead of the scripted collection); after=TASK holds this
 # task back until TASK's job has ended (two generation batches' peaks do not fit one 80 GB card
 # together, and on an H200 Coffee's generation beside Threading's evaluation failed to allocate
@@ -32,7 +32,7 @@ fi
 pids=()
 for spec in "$@"; do
   task=${spec%%:*}
-  sets=(--set obs=state --set bc_steps=5000)
+  sets=(--set bc_steps=5000)
   after=""
   if [[ $spec == *:* ]]; then
     IFS=, read -ra kv <<<"${spec#*:}"
