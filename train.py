@@ -9,9 +9,9 @@ termination models -> distillation of the pose predictors from the privileged te
 residual RL fine-tuning of the skills -> termination fine-tuning (success predictors) ->
 fine-tuning again of the skills whose terminations changed -> batched evaluation of the HSP
 and ReinforceGen variants. Which stages get which fine-tuning is the paper's Table 6 by
-default (`--set rl_stages=...`, `distill_stages`, `term_stages`). See rgen_jax/pipeline.py for
-the run directory's layout. `--set key=value` overrides any setting of the preset
-(e.g. `--set num_generate=200 --set obs=state`).
+default (`--set rl_stages=...`, `distill_stages`, `term_stages`). See
+rgen_jax/pipeline/__init__.py for the run directory's layout. `--set key=value` overrides any
+setting of the preset (e.g. `--set num_generate=200 --set obs=state`).
 """
 
 import argparse

@@ -94,19 +94,21 @@ def scripted_signals(task, signals, keys, length=None):
 # Files not named here run after these, in name order.
 _ORDER = (
     "test_train.py",  # the smoke pipeline
-    "test_fidelity.py",
     "test_env.py",
-    "test_nut_assembly.py",
     "test_datagen.py",
-    "test_parallel.py",
+    "test_fidelity.py",
     "test_three_piece_assembly.py",
     "test_coffee_preparation.py",
+    "test_nut_assembly.py",
     "test_coffee.py",
     "test_controller.py",
+    "test_rl.py",
     "test_threading.py",
+    "test_parallel.py",
     "test_rrt.py",
     "test_hsp.py",
     "test_render.py",
+    "test_distill.py",
 )
 
 

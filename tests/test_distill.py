@@ -4,6 +4,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rgen_jax import geometry
 from rgen_jax.policy import bc
@@ -29,6 +30,7 @@ def _samples(rng, n, spread, episodes=None):
     return {"obs": {"object": obj}, "T_init": _teacher(obj), "demo": demo.astype(np.int32)}
 
 
+@pytest.mark.slow
 def test_distillation_cuts_the_pose_error_on_held_out_teacher_labels():
     """A predictor behaviour-cloned from 5 demos (the narrow range they cover) is distilled on
     2000 teacher-labelled rollout states of the wide range: its error on held-out teacher

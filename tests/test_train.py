@@ -97,6 +97,7 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
     grasp = report["grasp_needle"]
     assert grasp["teacher_samples"] > 0 and grasp["student_samples"] > 0
     assert np.isfinite(grasp["iteration_2"]["pos_err_m"])
+    assert "NaN" not in (root / "distill" / "report.json").read_text()
     # Termination fine-tuning: each stage's terminations in the fine-tuned rollouts, sorted by
     # the rule; the thread skill trained again with them.
     report = json.loads((root / "terms" / "report.json").read_text())
@@ -284,7 +285,7 @@ def test_second_distillation_iteration_trains_on_the_students_own_rollouts(
     run = pipeline.Run(run_dir, cfg)
     task = tasks.make("threading", "D0")
     policy, _ = pipeline.load_policy(run, task)
-    monkeypatch.setattr(pipeline, "_shared_rollout", lambda *a, **k: (policy, None, 2))
+    monkeypatch.setattr(pipeline.runtime, "shared_rollout", lambda *a, **k: (policy, None, 2))
     demos, _ = hdf5.read_demos(run.generated)
     rollouts, trained = [], []
 

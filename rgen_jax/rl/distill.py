@@ -81,10 +81,10 @@ def split_episodes(samples: dict, held_out: np.ndarray) -> tuple[dict, dict]:
 
 def pose_error(model: nets.HSPNet, samples: dict) -> dict:
     """Mean position (m) and rotation (degrees) error of a pose predictor on `samples`
-    (NaN for an empty set)."""
+    (None for an empty set)."""
     n = len(samples["demo"])
     if n == 0:
-        return {"pos_err_m": float("nan"), "rot_err_deg": float("nan"), "samples": 0}
+        return {"pos_err_m": None, "rot_err_deg": None, "samples": 0}
     obs = jax.tree.map(jnp.asarray, samples["obs"])
 
     @jax.jit
