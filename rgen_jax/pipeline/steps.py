@@ -84,6 +84,15 @@ def render_images(env, demos: list[dict], batch: int = 1024) -> None:
             d["obs"][f"{c}_image"] = np.concatenate(parts)
 
 
+def _bc_config(cfg: PipelineConfig, steps: int, seed: int, images: bool,
+               val_fraction: float = 0.1) -> bc.BCConfig:  # fmt: skip
+    """The run's supervised-learning settings for `steps` steps (BC, distillation, the
+    termination models): DrQ's random shift with images, the run's input noise."""
+    return bc.BCConfig(steps=steps, batch_size=cfg.bc_batch, lr=cfg.bc_lr, seed=seed,
+                       log_every=max(1, min(500, steps // 4)), augment_pad=4 if images else 0,
+                       obs_noise=cfg.bc_obs_noise, val_fraction=val_fraction)  # fmt: skip
+
+
 def step_train(run: Run, task, log=print) -> None:
     cfg = run.cfg
     kinds = (nets.POSE, nets.SKILL, nets.TERM)
@@ -99,10 +108,7 @@ def step_train(run: Run, task, log=print) -> None:
     per_stage = bc.stage_samples(demos, task.stages(), ncfg.cameras + ncfg.lowdim)
     hist_path = run.models / "history.json"
     histories = json.loads(hist_path.read_text()) if hist_path.exists() else {}
-    bcfg = bc.BCConfig(steps=cfg.bc_steps, batch_size=cfg.bc_batch, lr=cfg.bc_lr, seed=cfg.seed,
-                       log_every=max(1, min(500, cfg.bc_steps // 4)),
-                       augment_pad=4 if ncfg.cameras else 0, obs_noise=cfg.bc_obs_noise,
-                       val_fraction=cfg.bc_val_fraction)  # fmt: skip
+    bcfg = _bc_config(cfg, cfg.bc_steps, cfg.seed, bool(ncfg.cameras), cfg.bc_val_fraction)
     run.models.mkdir(parents=True, exist_ok=True)
     for kind in kinds:
         if (run.models / kind).exists():
@@ -226,12 +232,6 @@ def step_finetune(run: Run, task, devices: int | None = None, log=print, refine=
     save = finetune.save_residuals
     runtime.save_dir(out, lambda p: save(p, agent_cfg, lowdim_size, stacked(), meta))
     log(f"[{name}] wrote {out}")
-
-
-def _bc_config(cfg: PipelineConfig, steps: int, seed: int, images: bool) -> bc.BCConfig:
-    return bc.BCConfig(steps=steps, batch_size=cfg.bc_batch, lr=cfg.bc_lr, seed=seed,
-                       log_every=max(1, min(500, steps // 4)), augment_pad=4 if images else 0,
-                       obs_noise=cfg.bc_obs_noise, val_fraction=0.1)  # fmt: skip
 
 
 def _write_json(path: pathlib.Path, obj) -> None:
