@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _lock import timed_section
+from sim_throughput import apply_numerics, parse_numerics
 
 import tasks
 
@@ -55,8 +56,9 @@ def make_eval(task, env):
     return jax.jit(jax.vmap(episode))
 
 
-def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None):
+def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None, numerics=None):
     task = tasks.make(task_name, variant, scene=scene)
+    apply_numerics(task, numerics)
     config = dataclasses.replace(
         task.env_config, cameras=(), terminate_on_success=False, **env_overrides
     )
@@ -82,6 +84,7 @@ def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None
         "episodes": episodes,
         "seed": seed,
         "scene": str(task.scene.name),
+        "numerics": {m.numeric(i).name: float(m.numeric_data[i]) for i in range(m.nnumeric)},
         "success_rate": float(success.mean()),
         "stage_rates": {
             s.name: float(np.asarray(hit["stages"])[:, i].mean())
@@ -119,12 +122,20 @@ def main(argv=None):
     p.add_argument("--cone", choices=["elliptic", "pyramidal"], help="override the friction cone")
     p.add_argument("--ls-iterations", type=int, help="override the linesearch iterations")
     p.add_argument("--scene", help="MJCF to load instead of the task's (a contact-parameter sweep)")
+    p.add_argument(
+        "--numeric",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="add/override an MJX numeric of the scene, e.g. max_contact_points=24",
+    )
     p.add_argument("--tag", default="", help="label stored with each row")
     p.add_argument("--lock", help="flock this file around the timed rollout (parallel jobs)")
     p.add_argument("--out", help="append one JSON line per variant")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
+    numerics = parse_numerics(p, args.numeric)
     overrides = {}
     if args.substeps:
         overrides["n_substeps"] = args.substeps
@@ -139,7 +150,8 @@ def main(argv=None):
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
     for variant in args.variant:
-        row = run(args.task, variant, args.episodes, args.seed, overrides, args.scene, args.lock)
+        row = run(args.task, variant, args.episodes, args.seed, overrides, args.scene, args.lock,
+                  numerics)  # fmt: skip
         row["tag"] = args.tag
         print(json.dumps(row), flush=True)
         if args.out:

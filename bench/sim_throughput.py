@@ -36,6 +36,7 @@ import tasks  # noqa: E402
 from rgen_jax import geometry  # noqa: E402
 from rgen_jax.sim import EnvConfig, VmapEnv  # noqa: E402
 from rgen_jax.sim import controller as ctl
+from rgen_jax.sim import scene as scene_lib
 from rgen_jax.sim.env import Env  # noqa: E402
 from tasks.common import BOX_SCENE  # noqa: E402
 
@@ -67,8 +68,11 @@ def _cone_name(env: Env) -> str:
     return "elliptic" if env.mj_model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else "pyramidal"
 
 
+TAG = {"tag": ""}  # main's --tag, stored with every row
+
+
 def _emit(record: dict, out: str | None) -> None:
-    record = {**record, "device": _device_name(), "date": datetime.date.today().isoformat()}
+    record = {**record, **TAG, "device": _device_name(), "date": datetime.date.today().isoformat()}
     line = json.dumps(record)
     print(line, flush=True)
     if out:
@@ -100,11 +104,13 @@ def parse_numerics(parser: argparse.ArgumentParser, items: list[str]) -> dict[st
     return numerics
 
 
-def _make_env(substeps, timestep, iterations, render, cone=None, task=None, numerics=None) -> Env:
+def _make_env(substeps, timestep, iterations, render, cone=None, task=None, numerics=None,
+              scene=None, ls_iterations=None) -> Env:  # fmt: skip
     cfg = EnvConfig(
         n_substeps=substeps,
         timestep=timestep,
         solver_iterations=iterations,
+        ls_iterations=ls_iterations,
         cone=cone,
         cameras=_CAMERAS if render else (),
         horizon=10**9,
@@ -113,15 +119,26 @@ def _make_env(substeps, timestep, iterations, render, cone=None, task=None, nume
     if task is None:
         model = with_numerics(BOX_SCENE, numerics or {})
         return Env(model, cfg, objects=("box",))
-    t = tasks.make(task, "D2", env_config=cfg)
-    t.model = with_numerics(t.scene, numerics or {})
+    t = tasks.make(task, "D2", env_config=cfg, scene=scene)
+    apply_numerics(t, numerics)
     return t.make_env()
 
 
-def _scene_record(env: Env, task, numerics) -> dict:
+def apply_numerics(task, numerics: dict) -> None:
+    """Recompile `task.model` with `numerics` added or overridden, its pairs mixed and its
+    cameras posed as the task loads its scene; nothing to do without numerics."""
+    if numerics:
+        task.model = with_numerics(task.scene, numerics)
+        scene_lib.mix_pairs(task.model, task.contact_deviations)
+        if task.full_table_agentview:
+            scene_lib.swap_camera_poses(task.model, "agentview", "agentview_full")
+
+
+def _scene_record(env: Env, task, numerics, scene=None) -> dict:
     m = env.mj_model
     return {
         "scene": task or "box",
+        "scene_file": scene,
         "numerics": {m.numeric(i).name: float(m.numeric_data[i]) for i in range(m.nnumeric)},
         "npair": int(m.npair),
         "override": dict(numerics or {}),
@@ -141,8 +158,11 @@ def bench_sim(
     task=None,
     numerics=None,
     lock=None,
+    scene=None,
+    ls_iterations=None,
 ):
-    env = _make_env(substeps, timestep, iterations, render, cone, task, numerics)
+    env = _make_env(substeps, timestep, iterations, render, cone, task, numerics, scene,
+                    ls_iterations)  # fmt: skip
     venv = VmapEnv(env, batch)
 
     def rollout(state, rng):
@@ -170,13 +190,14 @@ def bench_sim(
     _emit(
         {
             "bench": "sim",
-            **_scene_record(env, task, numerics),
+            **_scene_record(env, task, numerics, scene),
             "ncon": int(state.data._impl.contact.geom.shape[1]),
             "nefc": int(state.data._impl.efc_J.shape[1]),
             "batch": batch,
             "substeps": substeps,
             "timestep": env.mj_model.opt.timestep,
             "solver_iterations": int(env.mj_model.opt.iterations),
+            "ls_iterations": int(env.mj_model.opt.ls_iterations),
             "cone": _cone_name(env),
             "render": render,
             "steps_per_s": batch * unroll * calls / wall,
@@ -283,6 +304,7 @@ def main(argv=None):
     p.add_argument("--timestep", type=float, default=0.002)
     p.add_argument("--cone", choices=["elliptic", "pyramidal"], default=None)
     p.add_argument("--iterations", type=int, default=None, help="solver iterations (MJCF: 4)")
+    p.add_argument("--ls-iterations", type=int, default=None, help="linesearch iterations")
     p.add_argument("--unroll", type=int, default=20, help="control steps per jitted call")
     p.add_argument("--calls", type=int, default=3)
     p.add_argument("--render-only", action="store_true", help="time the renderer alone")
@@ -295,9 +317,14 @@ def main(argv=None):
         metavar="KEY=VALUE",
         help="add/override an MJX numeric of the scene, e.g. max_geom_pairs=32 (repeatable)",
     )
+    p.add_argument("--scene", help="with --task: an MJCF to load instead of the task's own")
+    p.add_argument("--tag", default="", help="label stored with each row")
     p.add_argument("--lock", help="flock this file around the timed calls (parallel jobs)")
     p.add_argument("--out", default=None, help="append JSON lines to this file")
     args = p.parse_args(argv)
+    if args.scene and not args.task:
+        p.error("--scene needs --task")
+    TAG["tag"] = args.tag
     numerics = parse_numerics(p, args.numeric)
     if args.substeps < 1 or args.timestep <= 0 or min(args.batch) < 1:
         p.error("substeps, timestep and batch must be positive")
@@ -325,6 +352,8 @@ def main(argv=None):
                     args.task,
                     numerics,
                     args.lock,
+                    args.scene,
+                    args.ls_iterations,
                 )
             except Exception as err:  # report OOM and carry on with the next size
                 _emit(

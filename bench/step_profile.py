@@ -24,7 +24,7 @@ import jax.numpy as jnp  # noqa: E402
 from _lock import timed_section  # noqa: E402
 from mujoco import mjx  # noqa: E402
 from mujoco.mjx._src import collision_driver, constraint, smooth, solver  # noqa: E402
-from sim_throughput import _cone_name, _emit, _scene_record, parse_numerics, with_numerics  # noqa: E402
+from sim_throughput import _cone_name, _emit, _scene_record, apply_numerics, parse_numerics  # noqa: E402
 
 import tasks  # noqa: E402
 from rgen_jax.sim import EnvConfig, VmapEnv  # noqa: E402
@@ -62,7 +62,7 @@ def profile(task_name, batch, calls, cone, iterations, solver_name, numerics, lo
     cfg = EnvConfig(cone=cone, solver_iterations=iterations, cameras=(), horizon=10**9,
                     terminate_on_success=False, **overrides)  # fmt: skip
     task = tasks.make(task_name, "D2", env_config=cfg)
-    task.model = with_numerics(task.scene, numerics)
+    apply_numerics(task, numerics)
     if solver_name is not None:
         task.model.opt.solver = {"newton": 2, "cg": 1}[solver_name]
     env = task.make_env()

@@ -225,9 +225,18 @@ class Env:
         return self._make_state(data, cs, state.rng, state.step + 1)
 
     def step_physics(
-        self, data: mjx.Data, cs: ctl.ControllerState, action: jax.Array, mode: str = OSC
-    ) -> tuple[mjx.Data, ctl.ControllerState]:
-        """The physics part of `step`: goal setting, `n_substeps` substeps, kinematics refresh."""
+        self,
+        data: mjx.Data,
+        cs: ctl.ControllerState,
+        action: jax.Array,
+        mode: str = OSC,
+        probe: Callable[[mjx.Data], object] | None = None,
+    ):
+        """The physics part of `step`: goal setting, `n_substeps` substeps, kinematics refresh.
+
+        Returns `(data, cs)`; with a `probe`, `(data, cs, ys)` where `ys` stacks `probe(d)` of
+        every substep's data along a leading axis (n_substeps, ...): what happened between
+        control steps, such as each substep's contacts (`rgen_jax.sim.census`)."""
         m, idx, ccfg = self.mjx_model, self.robot, self.config.controller
         if mode == OSC:
             if action.shape != (7,):
@@ -283,15 +292,16 @@ class Env:
                 d = d.replace(qacc=d.qacc_smooth)
             if self._has_sensors:
                 d = mjx.sensor_acc(m, d)
+            y = None if probe is None else probe(d)  # this substep's contacts and forces
             d = mjx.euler(m, d) if self._euler else mjx.implicit(m, d)
-            return (d, c), None
+            return (d, c), y
 
-        (data, cs), _ = jax.lax.scan(substep, (data, cs), None, length=self.config.n_substeps)
+        (data, cs), ys = jax.lax.scan(substep, (data, cs), None, length=self.config.n_substeps)
         # Refresh positions so observations, cameras and the next goal see the current qpos.
         data = mjx.kinematics(m, data)
         data = mjx.com_pos(m, data)
         data = mjx.camlight(m, data)
-        return data, cs
+        return (data, cs) if probe is None else (data, cs, ys)
 
     # -- Observation ------------------------------------------------------------------------
 
