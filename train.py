@@ -35,8 +35,8 @@ def main(argv=None) -> int:
                    "this many local devices (default: all)")  # fmt: skip
     p.add_argument(
         "--steps",
-        default=",".join(STEPS),
-        help="comma-separated subset of the steps to run",
+        help=f"comma-separated subset of the steps to run, or all ({','.join(STEPS)}); default: "
+        "all, except the smoke preset's behaviour-cloning chain (source,generate,train,evaluate)",
     )
     args = p.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -53,7 +53,12 @@ def main(argv=None) -> int:
             overrides[key] = value
         overrides["task"] = args.task
         cfg = pipeline.resolve(args.preset, overrides)
-        steps = [s for s in args.steps.split(",") if s]
+        if args.steps is None:
+            steps = list(pipeline.PRESET_STEPS.get(args.preset, STEPS))
+        elif args.steps == "all":
+            steps = list(STEPS)
+        else:
+            steps = [s for s in args.steps.split(",") if s]
         if not steps or any(s not in STEPS for s in steps):
             raise ValueError(f"--steps must be a comma-separated subset of {','.join(STEPS)}")
         default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")

@@ -1,5 +1,6 @@
 """train.py end to end on the smoke preset; resumption; checkpoints; evaluate.py; bad input."""
 
+import dataclasses
 import json
 import pathlib
 import shutil
@@ -19,20 +20,22 @@ from rgen_jax.demos import hdf5
 from rgen_jax.policy import checkpoint
 from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
-from rgen_jax.rl import distill
+from rgen_jax.rl import distill, drq, finetune, skill
 
 # One generated demo keeps the CPU run short: generation stops after its first batch of four
 # attempts, which at D0 with this seed all succeed. The evaluation runs the teacher's variants
 # (one plan per stage): the learned predictor of one demo replans at most steps, seconds each on
 # a CPU (replanning has its own tests in test_hsp.py). Every stage gets both distillation
-# iterations and fine-tuned terminations, so the thread skill is fine-tuned again (the refine
-# step, which the paper's Table 6 asks for on Three Piece Assembly). Two evaluation jobs make
-# every rollout batch two episodes: one batch per distillation iteration, termination
-# fine-tuning and start-state collection.
-SMOKE = ["--task", "threading", "--preset", "smoke", "--set", "num_generate=1",
+# iterations; the grasp's termination is fine-tuned, not the thread's, so the refine step (the
+# thread skill trained again with its new termination, `test_refine_trains_on_...`) is skipped
+# here: its RL programs would compile a second time. Two evaluation jobs make every rollout
+# batch two episodes: one batch per distillation iteration, termination fine-tuning and
+# start-state collection.
+SMOKE = ["--task", "threading", "--preset", "smoke", "--steps", "all", "--set", "num_generate=1",
+         "--set", "gen_batch=4", "--set", "eval_episodes=1",
          "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
-         "--set", "term_stages=all", "--set", "distill_episodes=2", "--set", "term_episodes=2",
-         "--set", "rl_pool=2"]  # fmt: skip
+         "--set", "term_stages=grasp_needle", "--set", "distill_episodes=2",
+         "--set", "term_episodes=2", "--set", "rl_pool=2"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +66,6 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
         "models/success",
         "models/term_finetuned",
         "terms/report.json",
-        "models/residual_refined",
-        "refine/thread/history.json",
         "finetune/thread/starts.npz",
         "finetune/thread/history.json",
         "finetune/thread/curves.png",
@@ -98,12 +99,13 @@ def test_smoke_pipeline_writes_every_artifact(smoke_run):
     assert grasp["teacher_samples"] > 0 and grasp["student_samples"] > 0
     assert np.isfinite(grasp["iteration_2"]["pos_err_m"])
     assert "NaN" not in (root / "distill" / "report.json").read_text()
-    # Termination fine-tuning: each stage's terminations in the fine-tuned rollouts, sorted by
-    # the rule; the thread skill trained again with them.
+    # Termination fine-tuning: the grasp's terminations in the fine-tuned rollouts, sorted by
+    # the rule, every stage's classifier trained on; no fine-tuned skill has a fine-tuned
+    # termination, so nothing is refined.
     report = json.loads((root / "terms" / "report.json").read_text())
     assert set(report) == {"grasp_needle", "thread", "wall_s"}
-    refine = json.loads((root / "refine" / "thread" / "history.json").read_text())
-    assert [r["env_steps"] for r in refine] == [0, 100]
+    assert not report["thread"]["fine_tuned"]
+    assert not (root / "models" / "residual_refined").exists()
     # Every attempt's plan either succeeded or failed for exactly one recorded reason.
     stats = json.loads((root / "generated.stats.json").read_text())
     for stage, ok in stats["plan_success"].items():
@@ -325,3 +327,71 @@ def test_second_distillation_iteration_trains_on_the_students_own_rollouts(
     assert report["grasp_needle"]["student_samples"] == 2
     assert report["grasp_needle"]["held_out_samples"] == 2
     assert (run_dir / "models" / "pose_distilled").exists()
+
+
+@pytest.mark.slow
+def test_refine_trains_on_from_the_first_finetuning_with_the_new_terminations(
+    smoke_run, tmp_path, monkeypatch
+):
+    """The refine step's wiring (the smoke run skips it): a fine-tuned skill whose termination
+    is fine-tuned too collects start states under the new terminations, trains in an
+    environment that ends episodes by them, from the first fine-tuning's final agent, for
+    `rl_refine_steps`, and its result is what `models/residual_refined` holds (training stood
+    in by a function that returns the agent it was given)."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(smoke_run, run_dir, ignore=shutil.ignore_patterns("residual_refined", "refine"))
+    cfg = pipeline.load_config(run_dir)
+    cfg = dataclasses.replace(cfg, term_stages=("all",), rl_refine_steps=300)
+    run = pipeline.Run(run_dir, cfg)
+    task = tasks.make("threading", "D0")
+    policy, _ = pipeline.load_policy(run, task)
+    monkeypatch.setattr(pipeline.runtime, "shared_rollout", lambda *a, **k: (policy, None, 2))
+    seen = {}
+
+    def fake_starts(rollout, models, md, stage, num, batch, seed, log=print):
+        seen["starts_mode"], seen["starts_stage"] = md, stage
+        return skill.load_starts(run_dir / "finetune" / "thread" / "starts.npz", policy)
+
+    real_env = skill.skill_env
+
+    def spy_env(*args, term_ft=False, **kwargs):
+        seen["term_ft"] = term_ft
+        return real_env(*args, term_ft=term_ft, **kwargs)
+
+    def fake_finetune(env, agent_cfg, loop_cfg, ft_cfg, out_dir, *a, init_agent=None, **k):
+        seen["steps"], seen["init_agent"] = ft_cfg.steps, init_agent
+        row = {"env_steps": 0, "success": 0.0}
+        return None, init_agent, [row, {**row, "env_steps": ft_cfg.steps}]
+
+    monkeypatch.setattr(skill, "collect_starts", fake_starts)
+    monkeypatch.setattr(skill, "skill_env", spy_env)
+    monkeypatch.setattr(finetune, "finetune_stage", fake_finetune)
+    pipeline.step_finetune(run, task, log=lambda s: None, refine=True)
+    assert seen["starts_stage"] == 1 and seen["starts_mode"].term_ft
+    assert seen["starts_mode"].finetuned and seen["term_ft"] and seen["steps"] == 300
+    # Trained on from the first fine-tuning's agent: its deployed residual is the first one.
+    first = finetune.load_residuals(run_dir / "finetune" / "thread" / "residual")[1]
+    from_agent = drq.deployed(seen["init_agent"])
+    for a, b in zip(jax.tree.leaves(from_agent), jax.tree.leaves(first), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b)[0], rtol=1e-6)
+    _, refined, meta = finetune.load_residuals(run_dir / "models" / "residual_refined")
+    assert meta["stages"] == ["thread"]
+    for a, b in zip(jax.tree.leaves(refined), jax.tree.leaves(first), strict=True):
+        np.testing.assert_allclose(np.asarray(a)[1], np.asarray(b)[0], rtol=1e-6)
+
+
+def test_smoke_preset_runs_the_behaviour_cloning_chain_unless_told_all(tmp_path, monkeypatch):
+    ran = []
+    for step in ("source", "generate", "train", "distill", "finetune", "terms", "evaluate"):
+        monkeypatch.setattr(pipeline, f"step_{step}", lambda *a, s=step, **k: ran.append(s))
+    base = ["--task", "threading", "--preset", "smoke"]
+    assert train.main([*base, "--run", str(tmp_path / "a")]) == 0
+    assert ran == ["source", "generate", "train", "evaluate"]
+    ran.clear()
+    assert train.main([*base, "--steps", "all", "--run", str(tmp_path / "b")]) == 0
+    # refine is the finetune step again, with refine=True
+    assert ran == ["source", "generate", "train", "distill", "finetune", "terms", "finetune",
+                   "evaluate"]  # fmt: skip
+    ran.clear()
+    assert train.main(["--task", "threading", "--run", str(tmp_path / "c")]) == 0  # paper preset
+    assert len(ran) == len(train.STEPS)

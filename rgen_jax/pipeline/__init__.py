@@ -26,6 +26,7 @@ stopped (generation also resumes inside the step, from its per-batch parts):
 
 from rgen_jax.pipeline.config import (
     IMAGE_LOWDIM,
+    PRESET_STEPS,
     PRESETS,
     STATE_LOWDIM,
     PipelineConfig,
@@ -53,7 +54,8 @@ from rgen_jax.pipeline.steps import (
 )
 
 __all__ = [
-    "IMAGE_LOWDIM", "PRESETS", "STATE_LOWDIM", "PipelineConfig", "Run", "distill_stage_ids",
+    "IMAGE_LOWDIM", "PRESET_STEPS", "PRESETS", "STATE_LOWDIM", "PipelineConfig", "Run",
+    "distill_stage_ids",
     "fine_tuned_parts", "finetune_stage_ids", "load_config", "load_models", "load_policy",
     "net_config", "refine_stage_ids", "render_images", "resolve", "rl_configs", "shared_rollout",
     "skill_budgets", "step_distill", "step_evaluate", "step_finetune", "step_generate",

@@ -136,25 +136,31 @@ class PipelineConfig:
 
 PRESETS = {
     "paper": {},
-    # Tiny sizes: the whole pipeline on a 2-core CPU (state observations, D0 resets).
+    # Tiny sizes for a 2-core CPU (state observations, D0 resets). By default the smoke preset
+    # runs the behaviour-cloning chain (`PRESET_STEPS`: about 12 minutes cold, the compiles
+    # most of it) and evaluates HSP-Priv and HSP; `--steps all` adds the fine-tuning steps at
+    # the sizes below (about 10 minutes more: residual RL compiles its own programs).
     "smoke": dict(
         n_source=2,
         variant="D0",
-        # One batch of four attempts (at D0 they all succeed).
-        num_generate=4,
-        gen_batch=4,
+        # One batch of 16 attempts (at D0 they all succeed): with 4 demos the thread skill
+        # never threaded in its rollouts, with 16 it threads in some.
+        num_generate=16,
+        gen_batch=16,
         max_attempts=64,
         obs="state",
         hidden=(64, 64),
         bc_steps=2000,
         bc_batch=64,
         bc_lr=1e-3,
-        # Four demos: every one trains, and input noise keeps the skill models from memorising
-        # the generation's action noise, which is larger than the motion of the slow phases.
+        # Input noise keeps the skill models from memorising the generation's action noise,
+        # which is larger than the motion of the slow phases.
         bc_obs_noise=0.5,
         bc_val_fraction=0.0,
-        # One episode per variant: on a CPU a planner call costs seconds, and HSP + Replan with a
-        # model trained this briefly replans often (two episodes each took over 20 minutes).
+        variants=("hsp_priv", "hsp"),
+        # Four episodes per variant in one batch: on a CPU a planner call costs seconds, and HSP +
+        # Replan with a model trained this briefly replans often (two episodes each took over
+        # 20 minutes).
         # Residual RL of the thread skill: 100 steps of 4 environments show every part running
         # (start states, training, checkpoints, the fine-tuned variants); a Threading step of 4
         # environments takes about 0.4 s on 2 cores, so learning needs a GPU.
@@ -183,13 +189,16 @@ PRESETS = {
         distill_rollout="hsp",
         term_episodes=5,
         term_steps=200,
-        eval_episodes=1,
+        eval_episodes=4,
         eval_seeds=(0,),
-        eval_batch=5,
+        eval_batch=8,
         horizon=300,  # generated Threading D0 demos take about 270 steps
         videos=1,
     ),
 }
+
+# The train.py steps a preset runs when `--steps` is not given (every step otherwise).
+PRESET_STEPS = {"smoke": ("source", "generate", "train", "evaluate")}
 
 
 def resolve(preset: str, overrides: dict) -> PipelineConfig:
