@@ -137,9 +137,9 @@ class PipelineConfig:
 PRESETS = {
     "paper": {},
     # Tiny sizes for a 2-core CPU (state observations, D0 resets). By default the smoke preset
-    # runs the behaviour-cloning chain (`PRESET_STEPS`: about 12 minutes cold, the compiles
-    # most of it) and evaluates HSP-Priv and HSP; `--steps all` adds the fine-tuning steps at
-    # the sizes below (about 10 minutes more: residual RL compiles its own programs).
+    # runs the behaviour-cloning chain (`PRESET_STEPS`; cold, the compiles are most of its 19
+    # minutes) and evaluates HSP-Priv and HSP; `--steps all` adds the fine-tuning steps at the
+    # sizes below (residual RL compiles programs of its own).
     "smoke": dict(
         n_source=2,
         variant="D0",
@@ -157,10 +157,10 @@ PRESETS = {
         # which is larger than the motion of the slow phases.
         bc_obs_noise=0.5,
         bc_val_fraction=0.0,
+        # The teacher's and the learned predictor's one plan per stage: on a CPU a planner call
+        # costs seconds, and HSP + Replan with a model trained this briefly replans often (two
+        # episodes each took over 20 minutes).
         variants=("hsp_priv", "hsp"),
-        # Four episodes per variant in one batch: on a CPU a planner call costs seconds, and HSP +
-        # Replan with a model trained this briefly replans often (two episodes each took over
-        # 20 minutes).
         # Residual RL of the thread skill: 100 steps of 4 environments show every part running
         # (start states, training, checkpoints, the fine-tuned variants); a Threading step of 4
         # environments takes about 0.4 s on 2 cores, so learning needs a GPU.
@@ -189,7 +189,7 @@ PRESETS = {
         distill_rollout="hsp",
         term_episodes=5,
         term_steps=200,
-        eval_episodes=4,
+        eval_episodes=4,  # per variant, both variants in one batch
         eval_seeds=(0,),
         eval_batch=8,
         horizon=300,  # generated Threading D0 demos take about 270 steps

@@ -34,11 +34,12 @@ def _pair_key(contact, ngeom: int) -> jax.Array:
     return lo * ngeom + hi
 
 
-def probe(ngeom: int, slot_dims: np.ndarray) -> Callable[[mjx.Data], dict]:
+def probe(ngeom: int, condims: np.ndarray) -> Callable[[mjx.Data], dict]:
     """A substep probe (`Env.step_physics`): per geom pair the active points and whether any
     slot is within margin; per condim the active slots and whether every slot is within
-    margin (the `max_contact_points` cap may be dropping candidates)."""
-    dims = [d for d in CONDIMS if np.any(slot_dims == d)]
+    margin (the `max_contact_points` cap may be dropping candidates). `condims`: (ncon,) the
+    condim of each slot (`slot_dims`)."""
+    dims = [d for d in CONDIMS if np.any(condims == d)]
 
     def fn(d: mjx.Data) -> dict:
         c = d._impl.contact
@@ -47,8 +48,8 @@ def probe(ngeom: int, slot_dims: np.ndarray) -> Callable[[mjx.Data], dict]:
         near = valid & (c.dist < c.includemargin)
         key = _pair_key(c, ngeom)
         seg = lambda x: jax.ops.segment_sum(x.astype(jnp.int32), key, ngeom * ngeom)  # noqa: E731
-        group_active = jnp.stack([jnp.sum(active[slot_dims == k]) for k in dims])
-        group_full = jnp.stack([jnp.all(near[slot_dims == k]) for k in dims])
+        group_active = jnp.stack([jnp.sum(active[condims == k]) for k in dims])
+        group_full = jnp.stack([jnp.all(near[condims == k]) for k in dims])
         return {"points": seg(active), "near": seg(near) > 0, "group_active": group_active,
                 "group_full": group_full}  # fmt: skip
 
