@@ -124,10 +124,11 @@ def run(
         return acc
 
     out = jax.device_get(jax.jit(jax.vmap(episode))(keys))
-    per_env = ("success", "unstable", "group_max_active")
-    counts = {k: (v if k in per_env else v.sum(0)) for k, v in out.items()}
-    counts["max_points"] = out["max_points"].max(0)
-    counts["group_max_active"] = out["group_max_active"].max(0)
+    # Over the batch: maxima stay maxima, per-environment flags stay per environment, the
+    # rest are counts and add up.
+    maxima, flags = ("max_points", "group_max_active"), ("success", "unstable")
+    counts = {k: v if k in flags else v.max(0) if k in maxima else v.sum(0)
+              for k, v in out.items()}  # fmt: skip
     counts["dims"] = np.array(dims)
     counts["group_slots"] = np.array([int(np.sum(sd == d)) for d in dims])
     counts["substeps"] = np.array(keys.shape[0] * steps * env.config.n_substeps)
