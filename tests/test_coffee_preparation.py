@@ -63,7 +63,7 @@ def test_success_and_stage_checks_on_constructed_states(task):
         qpos = qpos.at[task.drawer_qpos].set(drawer).at[mug : mug + 7].set(mug_q)
         d = mjx.kinematics(env.mjx_model, env._data0.replace(qpos=qpos))
         qpos = qpos.at[pod : pod + 3].set(d.xpos[task.holder_body] + pod_offset)
-        d = mjx.forward(env.mjx_model, env._data0.replace(qpos=qpos))  # contacts for the mug
+        d = env.refresh(env._data0.replace(qpos=qpos))  # contacts for the mug
         return jnp.stack([task.success(d), task.lid_closed(d), task.pod_seated(d),
                           task.mug_placed(d), task.mug_placed_lid_open(d),
                           task.drawer_open(d)])  # fmt: skip
@@ -218,7 +218,7 @@ def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_ot
         state = env.reset(jax.random.PRNGKey(0))
         qpos = state.data.qpos.at[mug : mug + 7].set(mug_q)
         qpos = qpos.at[env.robot.finger_qpos].set(jnp.array([1.0, -1.0]) * fingers)
-        state = state.replace(data=mjx.forward(env.mjx_model, state.data.replace(qpos=qpos)))
+        state = state.replace(data=env.refresh(state.data.replace(qpos=qpos)))
         script = init_script(jax.random.PRNGKey(1)).replace(phase=jnp.int32(phase))
         return script_step(env, script, state)
 

@@ -4,7 +4,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from mujoco import mjx
 
 from rgen_jax import geometry
 from rgen_jax.sim import controller as ctl
@@ -33,7 +32,7 @@ def _start_state(env, rng, offset):
     state = env.reset(rng)
     idx = env.robot
     qpos = state.data.qpos.at[idx.arm_qpos].set(jnp.asarray(ctl.INIT_QPOS) + offset)
-    data = mjx.forward(env.mjx_model, state.data.replace(qpos=qpos))
+    data = env.refresh(state.data.replace(qpos=qpos))
     return state.replace(data=data, ctrl=ctl.init_controller(idx, data))
 
 

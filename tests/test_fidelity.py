@@ -232,7 +232,7 @@ def test_eef_path_matches_c_mujoco_at_robosuites_options():
     actions = _actions()
     model = box_scene()
     env = Env(model, EnvConfig(cameras=(), init_noise=0.0), objects=("box",))
-    state = env.reset(jax.random.PRNGKey(0))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     site = env.robot.eef_site
 
     def body(state, a):
@@ -263,7 +263,7 @@ def test_a_pushed_box_moves_as_in_c_mujoco():
     targets = np.array([(-0.075, 0.035, 0.835)] * 20 + [(0.03, 0.035, 0.835)] * 25, np.float32)
     model = box_scene()
     env = Env(model, EnvConfig(cameras=(), init_noise=0.0), objects=("box",))
-    state = env.reset(jax.random.PRNGKey(0))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     b = int(env.object_bodies[0])
 
     def body(s, t):

@@ -92,7 +92,7 @@ def test_a_seated_assembly_settles_and_passes_a_misaligned_one_fails(task):
             adr = task.free_joint_qpos(body)
             qpos = qpos.at[adr : adr + 7].set(q[adr : adr + 7])
         d = s.data.replace(qpos=qpos, qvel=jnp.zeros_like(s.data.qvel))
-        s = s.replace(data=mjx.forward(env.mjx_model, d))
+        s = s.replace(data=env.refresh(d))
 
         def body(s, _):
             s = env.step(s, jnp.zeros(7))

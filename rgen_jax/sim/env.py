@@ -193,8 +193,22 @@ class Env:
         if self._sample_objects is not None:
             qpos = self._sample_objects(rng_obj, qpos)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
-        data = mjx.forward(self.mjx_model, data)
+        data = self.refresh(data)
         return data, ctl.init_controller(idx, data)
+
+    def refresh(self, data: mjx.Data) -> mjx.Data:
+        """`data` with the body, site and camera poses and the contacts of its `qpos`: what a
+        state is read for (observations, controller goals, grasp and success checks).
+
+        A step recomputes everything else from qpos and qvel, and `mjx.forward` leaves
+        `qacc_warmstart` alone, so skipping the dynamics (the constraint solver) changes no
+        trajectory and compiles in about half the time of `mjx.forward`. A scene with sensors
+        gets `mjx.forward` (its sensor data needs every stage)."""
+        m = self.mjx_model
+        if self._has_sensors:
+            return mjx.forward(m, data)
+        data = mjx.camlight(m, mjx.com_pos(m, mjx.kinematics(m, data)))
+        return mjx.collision(m, data)
 
     def posed(self, qpos: jax.Array) -> mjx.Data:
         """Data with body, geom and camera poses of `qpos` (kinematics only; no dynamics).
