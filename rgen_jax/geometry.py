@@ -119,6 +119,14 @@ def pose_matrix(pos: jax.Array, rot: jax.Array) -> jax.Array:
     return jnp.eye(4).at[:3, :3].set(rot).at[:3, 3].set(pos)
 
 
+def noisy_pose(T: jax.Array, sigma: jax.Array, rng: jax.Array) -> jax.Array:
+    """The paper's pose noise (App. E.1): position (m) and axis-angle rotation (rad) of the
+    (4, 4) pose `T` each plus N(0, sigma^2) per component."""
+    n = sigma * jax.random.normal(rng, (6,))
+    rot = axis_angle_to_mat(mat_to_axis_angle(T[:3, :3]) + n[3:])
+    return pose_matrix(T[:3, 3] + n[:3], rot)
+
+
 def paper_pose_distance(T_a: jax.Array, T_b: jax.Array) -> jax.Array:
     """ReinforceGen's pose distance (App. D) between two (4, 4) poses (vmap for batches).
 

@@ -10,6 +10,7 @@ from flax import nnx
 
 import tasks
 from rgen_jax import geometry
+from rgen_jax.demos import hdf5
 from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.policy import hsp as hsp_lib
@@ -346,3 +347,56 @@ def test_reservoir_keeps_a_uniform_sample_of_the_eligible_steps():
         return buf["t"]
 
     np.testing.assert_array_equal(short(jax.random.PRNGKey(0)), [0, 1, 2, -1])
+
+
+@pytest.mark.slow
+def test_osc_connect_trajectories_replay_as_valid_robomimic_files(setup, tmp_path):
+    """With `connect_osc` a rollout is one OSC action sequence (the end-to-end data): the
+    connect segment hands over to the skill with grip_site at its last waypoint's pose (within
+    1 cm and 3 degrees), and the recorded trajectories, written as a robomimic file, replay
+    open loop from the same resets to the recorded states."""
+    task, policy, models, state = setup
+    env = policy.env
+    config = dataclasses.replace(policy.config, connect_osc=True)
+    osc = hsp_lib.HSP(task, env, policy.sources, policy.graphdefs, CFG, config)
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    horizon = 40
+    rollout = jax.jit(
+        lambda keys: osc.rollout(
+            models, hsp_lib.mode(priv_pose=True), keys, horizon, trajectory=True
+        )  # fmt: skip
+    )
+    h, _, _, _, traj = jax.device_get(rollout(keys))
+    traj = jax.tree.map(lambda x: np.swapaxes(np.asarray(x), 0, 1), traj)  # (B, T, ...)
+    phase, stage = traj["skill_info"]["phase"], traj["skill_info"]["stage"]
+    for i in range(len(keys)):
+        # The teacher's one plan of stage 0, then its skill (the untrained one never grasps).
+        first = int(np.argmax(phase[i] == hsp_lib.SKILL))
+        assert first > config.settle_steps and (phase[i, :first] == hsp_lib.CONNECT).all()
+        assert (stage[i] == 0).all() and int(h.plans[i]) == 1
+        q_last = h.targets[i, int(h.needed[i]) - 1]
+        qpos0 = jnp.asarray(traj["states"][i, 0, : task.model.nq])
+        pos, rot = osc.planner.ik.eef_pose(jnp.asarray(q_last), qpos0)
+        eef = traj["datagen_info"]["eef_pose"][i, first]
+        err = float(np.linalg.norm(eef[:3, 3] - np.asarray(pos)))
+        ang = np.degrees(float(geometry.rotation_angle(jnp.asarray(eef[:3, :3]), rot)))
+        assert err < 0.01 and ang < 3.0, (i, err, ang)
+        moved = np.linalg.norm(eef[:3, 3] - traj["datagen_info"]["eef_pose"][i, 0, :3, 3])
+        assert moved > 0.05, moved
+    assert np.abs(traj["actions"]).max() <= 1.0 and traj["actions"].shape[-1] == 7
+    assert not traj["unstable"].any()
+    keep = ("obs", "actions", "states", "datagen_info", "skill_info")
+    demos = [jax.tree.map(lambda x, i=i: x[i], {k: traj[k] for k in keep}) for i in range(2)]
+    path = hdf5.write_demos(tmp_path / "e2e.hdf5", demos, {"task": task.name, "variant": "D0"})
+    hdf5.validate(path)
+    read, _ = hdf5.read_demos(path)
+
+    @jax.jit
+    def replay(key, actions):
+        s = env.reset(jax.random.split(key)[0])
+        return jax.lax.scan(lambda s, a: (env.step(s, a), s.data.qpos), s, actions)[1]
+
+    nq = task.model.nq
+    for i, demo in enumerate(read):
+        qpos = np.asarray(replay(keys[i], jnp.asarray(demo["actions"])))
+        np.testing.assert_allclose(qpos, demo["states"][:, :nq], atol=1e-3)

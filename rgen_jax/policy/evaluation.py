@@ -123,10 +123,7 @@ def evaluate(
         chunk = jobs[start : start + batch]
         padded = chunk + [chunk[-1]] * (batch - len(chunk))  # rerun; its results are dropped
         keys = jnp.asarray(np.stack([seed_keys[seed][i] for _, seed, i in padded]))
-        md = hsp_lib.Mode(*(
-            jnp.asarray([flags[v].get(f, False) for v, _, _ in padded], bool)
-            for f in hsp_lib.MODE_FLAGS
-        ))  # fmt: skip
+        md = hsp_lib.modes([flags[v] for v, _, _ in padded])
         t0 = time.perf_counter()
         h, qpos, _, _ = jax.device_get(rollout(models, md, keys))
         wall += time.perf_counter() - t0

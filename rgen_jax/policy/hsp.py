@@ -4,10 +4,11 @@ Every environment is in its own stage and phase:
   connect (0): at a stage's start the initiation pose is predicted (learned `I(o)` or the
       privileged teacher `I^Priv`: a source demo's initiation pose carried to the reference
       object's current pose) and a connect segment is planned (IK + RRT-connect, `Planner`) and
-      followed through the joint-position mode. With replanning on, `I(o)` is queried at every
-      step and a new segment is planned from where the arm is whenever the paper's pose
-      distance (App. D) to the current target exceeds `replan_threshold` (0.05). The phase ends
-      `settle_steps` after the segment's last target;
+      followed through the joint-position mode (or, with `HSPConfig.connect_osc`, through OSC
+      delta poses towards its waypoints' forward kinematics). With replanning on, `I(o)` is
+      queried at every step and a new segment is planned from where the arm is whenever the
+      paper's pose distance (App. D) to the current target exceeds `replan_threshold` (0.05).
+      The phase ends `settle_steps` after the segment's last target;
   skill (1): the stage's skill policy acts (OSC) until the stage terminates: the hand-crafted
       predicate (the main results) or the learned classifier (an option); then the next stage.
       With fine-tuned skills (ReinforceGen), a fine-tuned stage's action is the BC skill's
@@ -34,9 +35,11 @@ import numpy as np
 from flax import nnx, struct
 
 from rgen_jax import geometry
+from rgen_jax.demos import hdf5
 from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.policy import networks as nets
+from rgen_jax.sim import controller as ctl
 from rgen_jax.sim import env as env_lib
 from rgen_jax.sim import wrappers
 
@@ -59,6 +62,12 @@ class HSPConfig:
       environments that need it, `plan_chunk` at a time, so a step where a few of many
       environments start a stage or replan pays for a chunk, not the batch (0: the whole batch).
     planner: IK / RRT / time-parameterisation settings (as in skill-mode generation).
+    connect_osc: follow connect segments through the OSC action space (each step the delta
+      pose towards the forward kinematics of the segment's joint target, as MimicGen's
+      `target_pose_to_action`) instead of the joint-position mode, so that a whole episode is
+      one OSC action sequence (the end-to-end distillation's data, the paper's App. C.6).
+    action_noise: standard deviation of Gaussian noise on the arm part of every OSC action
+      executed (the end-to-end data's 0.01, App. C.6), clipped to [-1, 1]; 0 adds none.
     """
 
     replan_threshold: float = 0.05
@@ -69,6 +78,8 @@ class HSPConfig:
     nearest_k: int = 3
     plan_chunk: int = 128
     planner: planner_lib.PlannerConfig = planner_lib.PlannerConfig()
+    connect_osc: bool = False
+    action_noise: float = 0.0
 
 
 @struct.dataclass
@@ -84,6 +95,11 @@ class Mode:
         termination is the classifier trained on fine-tuned rollouts.
       term_ft: () bool fine-tuned terminations: the stages with a success predictor reject
         hand-crafted terminations it scores at most `reject_threshold`.
+      pose_noise: () float32 sigma of the paper's initiation-pose noise (App. E.1: position in
+        m and axis-angle in rad, each plus N(0, sigma^2)) on the pose a stage starts with (the
+        ablation of section 4.1; 0: none), at
+      noise_stage: () int32 that stage (-1: every stage).
+    Every variant carries the noise fields, so the noise sweep runs the evaluation's program.
     """
 
     priv_pose: jax.Array
@@ -91,15 +107,25 @@ class Mode:
     learned_term: jax.Array
     finetuned: jax.Array
     term_ft: jax.Array
+    pose_noise: jax.Array
+    noise_stage: jax.Array
 
 
 MODE_FLAGS = ("priv_pose", "replan", "learned_term", "finetuned", "term_ft")
 
 
-def mode(priv_pose=False, replan=False, learned_term=False, finetuned=False,
-         term_ft=False) -> Mode:  # fmt: skip
+def mode(priv_pose=False, replan=False, learned_term=False, finetuned=False, term_ft=False,
+         pose_noise=0.0, noise_stage=-1) -> Mode:  # fmt: skip
     flags = (priv_pose, replan, learned_term, finetuned, term_ft)
-    return Mode(*(jnp.asarray(x, bool) for x in flags))
+    return Mode(*(jnp.asarray(x, bool) for x in flags),
+                pose_noise=jnp.asarray(pose_noise, jnp.float32),
+                noise_stage=jnp.asarray(noise_stage, jnp.int32))  # fmt: skip
+
+
+def modes(per_env: list[dict]) -> Mode:
+    """One Mode per environment, stacked (B,): each dict holds `mode`'s keyword arguments (a
+    `VARIANTS` entry, optionally with pose_noise and noise_stage)."""
+    return jax.tree.map(lambda *x: jnp.stack(x), *(mode(**kw) for kw in per_env))
 
 
 # The paper's Table 1 rows, then its ablations: termination fine-tuning alone on HSP-Priv
@@ -335,6 +361,9 @@ class HSP:
         src, T_priv = self.teacher_pose(rng_t, s.data, h.stage)
         start = h.need_pose & (h.phase == CONNECT)
         T_start = jnp.where(md.priv_pose, T_priv, T_learned)
+        hit = (md.pose_noise > 0) & ((md.noise_stage < 0) | (md.noise_stage == h.stage))
+        noisy = geometry.noisy_pose(T_start, md.pose_noise, jax.random.fold_in(rng_t, 7))
+        T_start = jnp.where(hit, noisy, T_start)
         far = geometry.paper_pose_distance(T_learned, h.target) > self.config.replan_threshold
         replan = (h.phase == CONNECT) & ~start & md.replan & ~md.priv_pose & far
         target = jnp.where(start, T_start, jnp.where(replan, T_learned, h.target))
@@ -365,14 +394,31 @@ class HSP:
                 lambda: osc,
             )  # fmt: skip
             osc = fine
-        in_skill = h.phase == SKILL
-        # Done: hold the pose with the last gripper command.
-        osc = jnp.where(in_skill, osc, jnp.zeros(7).at[-1].set(h.grip))
+        in_skill, connecting = h.phase == SKILL, h.phase == CONNECT
         q_target = h.targets[jnp.clip(h.t, 0, h.targets.shape[0] - 1)]
         joint = jnp.concatenate([q_target, h.grip[None]])
-        action = env_lib.mixed_action(h.phase == CONNECT, osc, joint)
+        # Done: hold the pose with the last gripper command.
+        hold = jnp.zeros(7).at[-1].set(h.grip)
+        if self.config.connect_osc:
+            hold = jnp.where(connecting, self.connect_osc_action(s.data, q_target, h.grip), hold)
+        osc = jnp.where(in_skill, osc, hold)
+        if self.config.action_noise > 0:
+            noise = self.config.action_noise * jax.random.normal(jax.random.fold_in(h.rng, 2), (6,))
+            osc = osc.at[:6].set(jnp.clip(osc[:6] + noise, -1.0, 1.0))
+        joint_mode = connecting if not self.config.connect_osc else jnp.zeros((), bool)
+        action = env_lib.mixed_action(joint_mode, osc, joint)
         grip = jnp.where(in_skill, jnp.sign(osc[-1]), h.grip)
         return action, h.replace(grip=jnp.where(grip == 0, h.grip, grip))
+
+    def connect_osc_action(self, data, q_target: jax.Array, grip: jax.Array) -> jax.Array:
+        """(7,) OSC action from the current grip_site pose towards the pose that the arm
+        configuration `q_target` gives it (forward kinematics in the scene of `data`), with
+        the gripper command `grip`."""
+        idx, ccfg = self.env.robot, self.env.config.controller
+        pos, rot = self.planner.ik.eef_pose(q_target, data.qpos)
+        cur_pos, cur_rot = data.site_xpos[idx.eef_site], data.site_xmat[idx.eef_site]
+        arm = ctl.target_pose_to_action(ccfg, cur_pos, cur_rot.reshape(3, 3), pos, rot)
+        return jnp.concatenate([arm, grip[None]])
 
     def _advance(self, models: Models, md: Mode, h: HSPState, s: env_lib.State) -> HSPState:
         """Phase transitions after the environment stepped to `s`."""
@@ -482,7 +528,7 @@ class HSP:
 
     def act_batch(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
         """Predict, plan, act and step the environments: (h, s) -> (h before the phase
-        transitions, s after the step)."""
+        transitions, s after the step, the (B, 16) mixed-mode actions taken)."""
         h = self.predict_batch(models, md, h, s)
         h = self._plan_batch(h, s)
         axis = 0 if jnp.ndim(md.priv_pose) else None
@@ -490,12 +536,12 @@ class HSP:
             lambda mm, hh, ss: self._act(models, mm, hh, ss), in_axes=(axis, 0, 0)
         )(md, h, s)
         s = jax.vmap(lambda ss, a: self.env.step(ss, a, env_lib.MIXED))(s, action)
-        return h, s
+        return h, s, action
 
     def step(self, models: Models, md: Mode, h: HSPState, s: env_lib.State):
         """One control step of the batch: (h (B,), s (B,)) -> (h, s); `md` one variant for the
         batch or one per environment (`predict_batch`)."""
-        h, s = self.act_batch(models, md, h, s)
+        h, s, _ = self.act_batch(models, md, h, s)
         return self.advance_batch(models, md, h, s), s
 
     def sample(self, h: HSPState, s: env_lib.State) -> Records:
@@ -527,6 +573,7 @@ class HSP:
         progress_every: int = 0,
         capture: jax.Array | int = -1,
         record: int = 0,
+        trajectory: bool = False,
     ):
         """Episodes from fresh resets for `keys` (B, 2) under `md` (one variant, or one per
         environment). Returns the final policy states; for the first `trace` environments, qpos
@@ -539,7 +586,12 @@ class HSP:
         Records (B, record), "skill": Records (B, record)}, else None. The connect records are
         the pose distillation's data, the skill records the termination classifier's.
         With `progress_every` > 0 the host prints the step and the successes so far every that
-        many steps (a batch can run for minutes)."""
+        many steps (a batch can run for minutes).
+        With `trajectory`, a fifth output: every environment's steps as a dataset stores them
+        (`hdf5.record_step` of the state each action was taken in; the OSC part of the mixed
+        action as "actions", which is the executed action with `HSPConfig.connect_osc`), with
+        "success" and "unstable" after the step and "skill_info" {"phase", "stage"} of the
+        acting policy state, each (T, B, ...): the end-to-end distillation's data."""
 
         def reset(key):
             k_env, k_h = jax.random.split(key)
@@ -571,7 +623,7 @@ class HSP:
 
         def body(carry, t):
             h, s, found, keep_s, keep_h, recs = carry
-            h_act, s2 = self.act_batch(models, md, h, s)
+            h_act, s2, action = self.act_batch(models, md, h, s)
             if record:
                 recs = keep_records(recs, h_act, s2, t)
             h2 = self.advance_batch(models, md, h_act, s2)
@@ -590,12 +642,23 @@ class HSP:
                     lambda: None,
                 )
             carry = (h2, s2, found | new, keep_s, keep_h, recs)
-            return carry, (s2.data.qpos[:trace] if trace else None)
+            traj = None
+            if trajectory:
+                traj = jax.vmap(lambda ss, a: hdf5.record_step(self.task, self.env, ss, a))(
+                    s, action[:, 1:8]
+                )
+                traj["success"], traj["unstable"] = s2.info["success"], s2.info["unstable"]
+                traj["skill_info"] = {"phase": h_act.phase, "stage": h_act.stage}
+            return carry, (s2.data.qpos[:trace] if trace else None, traj)
 
         carry = (h, s, found, s, h, recs)
-        (h, _, found, keep_s, keep_h, recs), qpos = jax.lax.scan(body, carry, jnp.arange(horizon))
+        (h, _, found, keep_s, keep_h, recs), (qpos, traj) = jax.lax.scan(
+            body, carry, jnp.arange(horizon)
+        )
         if recs is not None:
             recs = {name: buf for name, (buf, _) in recs.items()}
+        if trajectory:
+            return h, qpos, (keep_s, keep_h, found), recs, traj
         return h, qpos, (keep_s, keep_h, found), recs
 
 

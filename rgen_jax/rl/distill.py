@@ -33,7 +33,7 @@ def collect(rollout, models: hsp_lib.Models, flags: dict, episodes: int, batch: 
     (`hsp.VARIANTS[...]`), `batch` per call of `rollout` (`evaluation.make_rollout` with
     `record` > 0). Returns (final policy states (N,), records {"connect", "skill"} (N, R)) as
     numpy, with N = `episodes`; episode i's key is `evaluation.episode_keys(seed, i)`."""
-    md = hsp_lib.Mode(*(jnp.full((batch,), flags.get(f, False)) for f in hsp_lib.MODE_FLAGS))
+    md = hsp_lib.modes([flags] * batch)
     hs, recs = [], []
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
