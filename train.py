@@ -8,8 +8,9 @@ Steps (each skipped when its artifact exists, so a killed run resumes): scripted
 termination models -> distillation of the pose predictors from the privileged teacher ->
 residual RL fine-tuning of the skills -> termination fine-tuning (success predictors) ->
 fine-tuning again of the skills whose terminations changed -> batched evaluation of the HSP
-and ReinforceGen variants. Which stages get which fine-tuning is the paper's Table 6 by
-default (`--set rl_stages=...`, `distill_stages`, `term_stages`). See
+and ReinforceGen variants; on request (`--steps distill_e2e`) end-to-end distillation of the
+hybrid policy into one planner-free policy. Which stages get which fine-tuning is the paper's
+Table 6 by default (`--set rl_stages=...`, `distill_stages`, `term_stages`). See
 rgen_jax/pipeline/__init__.py for the run directory's layout. `--set key=value` overrides any
 setting of the preset (e.g. `--set num_generate=200 --set obs=state`).
 """
@@ -22,6 +23,8 @@ import jax
 from rgen_jax import parallel, pipeline
 
 STEPS = ("source", "generate", "train", "distill", "finetune", "terms", "refine", "evaluate")
+# Run only when named in --steps: the end-to-end distillation (the paper's section 4.5).
+OPTIONAL_STEPS = ("distill_e2e",)
 
 
 def main(argv=None) -> int:
@@ -36,7 +39,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--steps",
         help=f"comma-separated subset of the steps to run, or all ({','.join(STEPS)}); default: "
-        "all, except the smoke preset's behaviour-cloning chain (source,generate,train,evaluate)",
+        "all, except the smoke preset's behaviour-cloning chain (source,generate,train,evaluate)"
+        "; distill_e2e (end-to-end distillation of the hybrid policy) runs only when named",
     )
     args = p.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -59,8 +63,9 @@ def main(argv=None) -> int:
             steps = list(STEPS)
         else:
             steps = [s for s in args.steps.split(",") if s]
-        if not steps or any(s not in STEPS for s in steps):
-            raise ValueError(f"--steps must be a comma-separated subset of {','.join(STEPS)}")
+        known = STEPS + OPTIONAL_STEPS
+        if not steps or any(s not in known for s in steps):
+            raise ValueError(f"--steps must be a comma-separated subset of {','.join(known)}")
         default_run = f"runs/{args.task}" + ("" if args.preset == "paper" else f"_{args.preset}")
         parallel.make_mesh(args.devices)  # validates --devices
         # Everything is checked before the run directory is written: a refused command leaves
@@ -79,7 +84,9 @@ def main(argv=None) -> int:
                  "finetune": ("train", run.models, run.models / "residual"),
                  "terms": ("finetune", run.models / "residual", run.models / "success"),
                  "refine": ("terms", run.models / "success", run.models / "residual_refined"),
-                 "evaluate": ("train", run.models, run.eval / "results.json")}  # fmt: skip
+                 "evaluate": ("train", run.models, run.eval / "results.json"),
+                 "distill_e2e": ("train", run.models,
+                                 run.root / "e2e" / "results.json")}  # fmt: skip
         for step, (before, needed, made) in needs.items():
             alone = step in steps and before not in steps
             if alone and not made.exists() and not needed.exists():
@@ -106,6 +113,8 @@ def main(argv=None) -> int:
             pipeline.step_finetune(run, task, devices=args.devices, refine=True)
         if "evaluate" in steps:
             pipeline.step_evaluate(run, task, devices=args.devices)
+        if "distill_e2e" in steps:
+            pipeline.step_distill_e2e(run, task)
     except RuntimeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

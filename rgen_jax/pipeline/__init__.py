@@ -22,6 +22,9 @@ stopped (generation also resumes inside the step, from its per-batch parts):
   runs/<task>/models/residual_refined/  its residuals (only where a fine-tuned skill's
                                      termination is fine-tuned, e.g. Three Piece Assembly)
   runs/<task>/eval/results.{md,csv,json}, eval/videos/*.gif
+  runs/<task>/e2e/<variant>.hdf5     end-to-end distillation (`--steps distill_e2e`): the
+  runs/<task>/models/e2e_<variant>/  variant's OSC trajectories, the policy learnt from them,
+  runs/<task>/e2e/results.{md,json}  and its planner-free evaluation
 """
 
 from rgen_jax.pipeline.config import (
@@ -40,6 +43,7 @@ from rgen_jax.pipeline.config import (
     rl_configs,
     term_stage_ids,
 )
+from rgen_jax.pipeline.distill_e2e import step_distill_e2e
 from rgen_jax.pipeline.runtime import fine_tuned_parts, load_models, load_policy, shared_rollout
 from rgen_jax.pipeline.steps import (
     render_images,
@@ -58,6 +62,6 @@ __all__ = [
     "distill_stage_ids",
     "fine_tuned_parts", "finetune_stage_ids", "load_config", "load_models", "load_policy",
     "net_config", "refine_stage_ids", "render_images", "resolve", "rl_configs", "shared_rollout",
-    "skill_budgets", "step_distill", "step_evaluate", "step_finetune", "step_generate",
-    "step_source", "step_terms", "step_train", "term_stage_ids",
+    "skill_budgets", "step_distill", "step_distill_e2e", "step_evaluate", "step_finetune",
+    "step_generate", "step_source", "step_terms", "step_train", "term_stage_ids",
 ]  # fmt: skip

@@ -77,6 +77,13 @@ class PipelineConfig:
     horizon: evaluation horizon in control steps (0: the task's, e.g. 400 for Threading and
       Coffee, 500 for Nut Assembly).
     videos: rollout GIFs written per variant.
+    e2e_variants: hybrid variants whose successful episodes the end-to-end distillation
+      (`--steps distill_e2e`) learns from, one policy each (paper, Table 3: ReinforceGen-Priv
+      and HSP-Priv).
+    e2e_num: successful trajectories per variant (paper: 3000).
+    e2e_batch, e2e_max_attempts: episodes per jitted rollout batch, and the most episodes tried.
+    e2e_noise: Gaussian noise on the executed OSC actions while collecting (paper: 0.01).
+    e2e_steps: behaviour-cloning steps of each end-to-end policy (0: bc_steps).
     seed: seed of every step.
     """
 
@@ -131,6 +138,12 @@ class PipelineConfig:
     eval_batch: int = 1500
     horizon: int = 0
     videos: int = 2
+    e2e_variants: tuple[str, ...] = ("reinforcegen_priv", "hsp_priv")
+    e2e_num: int = 3000
+    e2e_batch: int = 1024
+    e2e_max_attempts: int = 20_000
+    e2e_noise: float = 0.01
+    e2e_steps: int = 0
     seed: int = 0
 
 
@@ -194,6 +207,11 @@ PRESETS = {
         eval_batch=8,
         horizon=300,  # generated Threading D0 demos take about 270 steps
         videos=1,
+        e2e_variants=("hsp_priv",),
+        e2e_num=2,
+        e2e_batch=8,
+        e2e_max_attempts=16,
+        e2e_steps=500,
     ),
 }
 
@@ -233,7 +251,7 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
                 "eval_episodes", "eval_batch", "rl_steps", "rl_envs", "rl_batch", "rl_capacity",
                 "rl_pool", "rl_hidden", "rl_chunk", "rl_eval_every", "rl_eval_envs",
                 "record_slots", "distill_episodes", "distill_steps", "term_episodes",
-                "term_steps")  # fmt: skip
+                "term_steps", "e2e_num", "e2e_batch", "e2e_max_attempts")  # fmt: skip
     for key in positive:
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
@@ -247,6 +265,13 @@ def resolve(preset: str, overrides: dict) -> PipelineConfig:
         raise ValueError(f"bc_lr must be > 0, got {cfg.bc_lr}")
     if not cfg.hidden or min(cfg.hidden) < 1:
         raise ValueError(f"hidden must be one or more widths >= 1, got {cfg.hidden}")
+    bad = [v for v in cfg.e2e_variants if v not in hsp_lib.VARIANTS]
+    if bad or not cfg.e2e_variants:
+        raise ValueError(f"e2e_variants must name variants of {sorted(hsp_lib.VARIANTS)}, "
+                         f"got {list(cfg.e2e_variants)}")  # fmt: skip
+    if not cfg.e2e_noise >= 0 or cfg.e2e_steps < 0:
+        raise ValueError(f"e2e_noise and e2e_steps must be >= 0, got {cfg.e2e_noise}, "
+                         f"{cfg.e2e_steps}")  # fmt: skip
     if not cfg.variants or not cfg.eval_seeds:
         raise ValueError("variants and eval_seeds must each name at least one")
     if cfg.distill_rollout not in ("hsp_replan", "hsp"):

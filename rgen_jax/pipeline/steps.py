@@ -84,7 +84,7 @@ def render_images(env, demos: list[dict], batch: int = 1024) -> None:
             d["obs"][f"{c}_image"] = np.concatenate(parts)
 
 
-def _bc_config(cfg: PipelineConfig, steps: int, seed: int, images: bool,
+def bc_config(cfg: PipelineConfig, steps: int, seed: int, images: bool,
                val_fraction: float = 0.1) -> bc.BCConfig:  # fmt: skip
     """The run's supervised-learning settings for `steps` steps (BC, distillation, the
     termination models): DrQ's random shift with images, the run's input noise."""
@@ -108,7 +108,7 @@ def step_train(run: Run, task, log=print) -> None:
     per_stage = bc.stage_samples(demos, task.stages(), ncfg.cameras + ncfg.lowdim)
     hist_path = run.models / "history.json"
     histories = json.loads(hist_path.read_text()) if hist_path.exists() else {}
-    bcfg = _bc_config(cfg, cfg.bc_steps, cfg.seed, bool(ncfg.cameras), cfg.bc_val_fraction)
+    bcfg = bc_config(cfg, cfg.bc_steps, cfg.seed, bool(ncfg.cameras), cfg.bc_val_fraction)
     run.models.mkdir(parents=True, exist_ok=True)
     for kind in kinds:
         if (run.models / kind).exists():
@@ -234,7 +234,7 @@ def step_finetune(run: Run, task, devices: int | None = None, log=print, refine=
     log(f"[{name}] wrote {out}")
 
 
-def _write_json(path: pathlib.Path, obj) -> None:
+def write_json(path: pathlib.Path, obj) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2))
@@ -276,7 +276,7 @@ def step_distill(run: Run, task, devices: int | None = None, log=print) -> None:
         log(f"[distill] {name}: {len(teacher[k]['demo'])} teacher-labelled samples")
         model, _ = distill.train_student(
             checkpoint.stage_model(gd, models.pose, k), teacher[k],
-            _bc_config(cfg, cfg.distill_steps, cfg.seed + k, images),
+            bc_config(cfg, cfg.distill_steps, cfg.seed + k, images),
         )  # fmt: skip
         first.append(model)
     log(f"[distill] iteration 2: {cfg.distill_episodes} episodes with the student planning "
@@ -296,7 +296,7 @@ def step_distill(run: Run, task, devices: int | None = None, log=print) -> None:
         if k in second_ids and len(train2["demo"]):
             final[k], _ = distill.train_student(
                 first[k], distill.concat(teacher[k], train2),
-                _bc_config(cfg, cfg.distill_steps, cfg.seed + 100 + k, images),
+                bc_config(cfg, cfg.distill_steps, cfg.seed + 100 + k, images),
             )  # fmt: skip
             row["iteration_2"] = distill.pose_error(final[k], test)
         report[name] = row
@@ -309,7 +309,7 @@ def step_distill(run: Run, task, devices: int | None = None, log=print) -> None:
         else:
             log(f"[distill] {name}: no held-out episode reached this stage")
     report["wall_s"] = round(time.perf_counter() - t0, 1)
-    _write_json(run.root / "distill" / "report.json", report)
+    write_json(run.root / "distill" / "report.json", report)
     meta = {"obs": cfg.obs, "task": cfg.task}
     runtime.save_dir(out, lambda p: checkpoint.save_stage_models(p, final, meta))
     log(f"[distill] wrote {out}")
@@ -345,7 +345,7 @@ def step_terms(run: Run, task, devices: int | None = None, log=print) -> None:
         labels = ends[k]["label"]
         if k in ids and 0 < labels.sum() < len(labels):
             model, _ = terms.train_success(
-                ends[k], cfg.hidden, _bc_config(cfg, cfg.term_steps, cfg.seed + k, False)
+                ends[k], cfg.hidden, bc_config(cfg, cfg.term_steps, cfg.seed + k, False)
             )
             p = np.asarray(jax.nn.sigmoid(jax.vmap(model)(jax.tree.map(
                 jnp.asarray, ends[k]["obs"]))[:, 0]))  # fmt: skip
@@ -365,14 +365,14 @@ def step_terms(run: Run, task, devices: int | None = None, log=print) -> None:
         clf = checkpoint.stage_model(gd_term, models.term, k)
         if len(skills[k]["demo"]) and len(np.unique(skills[k]["demo"])) > 1:
             clf, hist = terms.train_classifier(
-                clf, skills[k], _bc_config(cfg, cfg.term_steps, cfg.seed + 200 + k, images)
+                clf, skills[k], bc_config(cfg, cfg.term_steps, cfg.seed + 200 + k, images)
             )
             row["classifier_val"] = hist[-1]
         classifiers.append(clf)
         report[name] = row
     on = [bool(report[n]["success_predictor"]) for n in names]
     report["wall_s"] = round(time.perf_counter() - t0, 1)
-    _write_json(run.root / "terms" / "report.json", report)
+    write_json(run.root / "terms" / "report.json", report)
     meta = {"obs": cfg.obs, "task": cfg.task}
     runtime.save_dir(out_c, lambda p: checkpoint.save_stage_models(p, classifiers, meta))
     meta_p = {**meta, "on": on}
