@@ -1,5 +1,6 @@
 """train.py end to end on the smoke preset; resumption; checkpoints; evaluate.py; bad input."""
 
+import csv
 import dataclasses
 import json
 import pathlib
@@ -15,9 +16,10 @@ import pytest
 import evaluate
 import tasks
 import train
-from rgen_jax import pipeline
+from rgen_jax import experiments, pipeline
 from rgen_jax.demos import hdf5
-from rgen_jax.policy import checkpoint
+from rgen_jax.experiments import __main__ as experiments_cli
+from rgen_jax.policy import checkpoint, e2e
 from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
 from rgen_jax.rl import distill, drq, finetune, skill
@@ -30,9 +32,10 @@ from rgen_jax.rl import distill, drq, finetune, skill
 # thread skill trained again with its new termination, `test_refine_trains_on_...`) is skipped
 # here: its RL programs would compile a second time. Two evaluation jobs make every rollout
 # batch two episodes: one batch per distillation iteration, termination fine-tuning and
-# start-state collection.
+# start-state collection. A 150-step horizon halves the rollouts (about 35 s each at 300 steps
+# on 2 cores) and still sees the thread stage start (after 55-60 steps).
 SMOKE = ["--task", "threading", "--preset", "smoke", "--steps", "all", "--set", "num_generate=1",
-         "--set", "gen_batch=4", "--set", "eval_episodes=1",
+         "--set", "gen_batch=4", "--set", "eval_episodes=1", "--set", "horizon=150",
          "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
          "--set", "term_stages=grasp_needle", "--set", "distill_episodes=2",
          "--set", "term_episodes=2", "--set", "rl_pool=2"]  # fmt: skip
@@ -395,3 +398,90 @@ def test_smoke_preset_runs_the_behaviour_cloning_chain_unless_told_all(tmp_path,
     ran.clear()
     assert train.main(["--task", "threading", "--run", str(tmp_path / "c")]) == 0  # paper preset
     assert len(ran) == len(train.STEPS)
+
+
+@pytest.mark.slow
+def test_e2e_distillation_writes_data_a_policy_and_its_planner_free_evaluation(
+    smoke_run, tmp_path, monkeypatch, capsys
+):
+    """`--steps distill_e2e` on a finished run: per source variant a robomimic file of its
+    trajectories, one BC policy trained on them and evaluated without a planner, results as
+    markdown and JSON; a second call skips. The smoke run's one-demo policy succeeds in none
+    of its episodes on a CPU, so its generated demos stand in for the collected trajectories
+    (recording and replaying them is test_hsp.py's)."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(smoke_run, run_dir)
+    generated, _ = hdf5.read_demos(run_dir / "generated.hdf5")
+    asked = {}
+
+    def stand_in(rollout, num, batch, seed, max_attempts, log=print):
+        asked.update(num=num, batch=batch, max_attempts=max_attempts)
+        keep = ("obs", "actions", "states", "datagen_info", "skill_info")
+        return [{k: d[k] for k in keep} for d in generated[:num]], batch, 1, 0.1
+
+    monkeypatch.setattr(e2e, "collect", stand_in)
+    argv = [*SMOKE, "--steps", "distill_e2e", "--run", str(run_dir)]
+    assert train.main(argv) == 0
+    assert asked == {"num": 2, "batch": 8, "max_attempts": 16}
+    demos, env_args = hdf5.read_demos(run_dir / "e2e" / "hsp_priv.hdf5")
+    assert env_args["source_policy"] == "hsp_priv" and env_args["generation"]["mode"] == "e2e"
+    assert len(demos) == 1 and len(demos[0]["actions"]) == len(generated[0]["actions"])
+    graphdef, stacked, ncfg, meta = checkpoint.load_stage_models(
+        run_dir / "models" / "e2e_hsp_priv"
+    )
+    assert meta["n_stages"] == 1 and meta["e2e_source"] == "hsp_priv"
+    res = json.loads((run_dir / "e2e" / "results.json").read_text())["results"]
+    assert set(res) == {"hsp_priv"} and res["hsp_priv"]["episodes"] == 1
+    assert 0.0 <= res["hsp_priv"]["success"] <= 1.0
+    assert "| hsp_priv |" in (run_dir / "e2e" / "results.md").read_text()
+    capsys.readouterr()
+    assert train.main(argv) == 0
+    assert "skipped" in capsys.readouterr().out
+    # evaluate.py evaluates it as the variant e2e_<source>, and refuses one never distilled.
+    out = tmp_path / "eval"
+    base = ["--run", str(run_dir), "--episodes", "1", "--seeds", "1", "--out", str(out)]
+    assert evaluate.main([*base, "--variants", "e2e_hsp"]) == 2
+    assert "--steps distill_e2e" in capsys.readouterr().err and not out.exists()
+    assert evaluate.main([*base, "--variants", "e2e_hsp_priv"]) == 0
+    again = json.loads((out / "e2e" / "results.json").read_text())["results"]
+    assert again["hsp_priv"]["success"] == res["hsp_priv"]["success"]  # same episode keys
+    # Without models the step is refused before anything is written.
+    empty = tmp_path / "empty"
+    assert train.main([*SMOKE, "--steps", "distill_e2e", "--run", str(empty)]) == 2
+    assert not empty.exists()
+
+
+@pytest.mark.slow
+def test_report_ablations_read_the_smoke_runs_finetuning_and_distillation(smoke_run, tmp_path):
+    """`python -m rgen_jax.experiments skill_gain` and `distill_iterations` on a real run: the
+    fine-tuned thread skill's row; both stages' BC and first-iteration pose errors."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(smoke_run, run_dir, ignore=shutil.ignore_patterns("*.hdf5", "models", "eval"))
+    assert experiments_cli.main(["skill_gain", "--run", str(run_dir)]) == 0
+    table = (run_dir / "skill_gain.md").read_text()
+    assert "| thread | " in table and "grasp_needle" not in table
+    assert "| 65.73 / 16.39 |" in table  # the paper's Threading figures beside ours
+    assert experiments_cli.main(["distill_iterations", "--run", str(run_dir)]) == 0
+    rows = list(csv.DictReader(open(run_dir / "distill_iterations.csv")))
+    assert [r["stage"] for r in rows] == ["grasp_needle", "thread"]
+    assert all(float(r["bc_pos_cm"]) >= 0 and float(r["iteration_1_pos_cm"]) >= 0 for r in rows)
+    assert experiments_cli.main(["skill_gain", "--run", str(run_dir), "--episodes", "3"]) == 2
+
+
+@pytest.mark.slow
+def test_pose_noise_ablation_runs_the_evaluations_program_on_the_smoke_run(smoke_run, capsys):
+    """`pose_noise` on a real run: per sigma the episodes that reached the thread stage and
+    how they ended there, as markdown, CSV and a plot; a bad --stage is refused first."""
+    assert experiments_cli.main(["pose_noise", "--run", str(smoke_run), "--stage", "9"]) == 2
+    assert "--stage must be in 0..1" in capsys.readouterr().err
+    rows = experiments.pose_noise(smoke_run, stage=1, episodes=1, sigmas=(0.0, 0.05),
+                                  log=lambda s: None)  # fmt: skip
+    try:
+        assert [r["sigma"] for r in rows] == [0.0, 0.05] and all(r["episodes"] == 1 for r in rows)
+        assert rows[0]["reached"] == 1  # the teacher's grasp ends about step 57 of 150
+        for name in ("pose_noise.md", "pose_noise.csv", "pose_noise.png"):
+            assert (smoke_run / name).stat().st_size > 0, name
+        assert "| 0.05 | 1 |" in (smoke_run / "pose_noise.md").read_text()
+    finally:
+        for name in ("pose_noise.md", "pose_noise.csv", "pose_noise.png"):
+            (smoke_run / name).unlink(missing_ok=True)
