@@ -8,6 +8,8 @@
 #   setsid bash bench/table1.sh LOG_DIR EPISODES TASK[:KEY=VALUE,...] ... &
 #   # LOG_DIR/<task>.log per task; LOG_DIR/done once every job has ended
 #
+# With E2E=1 each finished task also runs `train.py --steps distill_e2e` (Table 3) and the
+# ablations (`python -m rgen_jax.experiments`; pose_noise on Nut Assembly's second stage).
 # Each task's KEY=VALUE pairs are --set overrides for train.py (bc_steps=5000, the measured
 # schedule, is set first; observations are the paper's images unless obs=state); source=PATH passes
 # --source PATH (existing source demos instead of the scripted collection); after=TASK holds this
@@ -58,6 +60,16 @@ for spec in "$@"; do
       python3 evaluate.py --run "runs/$task" --episodes "$episodes" --seeds 1 \
         --out "runs/$task/eval_${episodes}x1"
     rc=$?
+    # With E2E=1: Table 3 (end-to-end distillation) and the ablations on the finished run.
+    if [[ $rc == 0 && ${E2E:-0} == 1 ]]; then
+      python3 train.py --task "$task" --steps distill_e2e "${sets[@]}" || rc=$?
+      for exp in skill_gain distill_iterations learned_term replan; do
+        python3 -m rgen_jax.experiments "$exp" --run "runs/$task" || rc=$?
+      done
+      if [[ $task == nut_assembly ]]; then
+        python3 -m rgen_jax.experiments pose_noise --run "runs/$task" --stage 1 || rc=$?
+      fi
+    fi
     echo "[table1] $task rc=$rc train_s=$((${t1:-$SECONDS} - t0)) total_s=$((SECONDS - t0))"
     python3 bench/table1_summary.py "runs/$task" "runs/$task/eval_${episodes}x1" \
       --log "$log/$task.log" \

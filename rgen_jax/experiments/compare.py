@@ -8,9 +8,10 @@ batch per comparison, into RUN/ablation_<name>/), tabulated beside the paper's f
                 against the learned termination classifier.
 """
 
-import csv
 import json
 import pathlib
+
+from rgen_jax.experiments.tables import write_table
 
 # The paper's Table 7 (success %).
 PAPER_LEARNED_TERM = {
@@ -37,15 +38,6 @@ def _evaluate(run: pathlib.Path, name: str, variants: list[str], episodes: int,
     return cfg.task, results
 
 
-def _write(run: pathlib.Path, name: str, lines: list[str], rows: list[dict], log) -> None:
-    (run / f"{name}.md").write_text("\n".join(lines) + "\n")
-    with open(run / f"{name}.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    log("\n".join(lines))
-
-
 def replan(run, episodes: int = 100, batch: int | None = None, log=print) -> list[dict]:
     """Per-stage success of HSP and HSP + Replan; writes replan.{md,csv} into the run."""
     run = pathlib.Path(run)
@@ -68,7 +60,7 @@ def replan(run, episodes: int = 100, batch: int | None = None, log=print) -> lis
               f"{100 * res['hsp']['success']:.1f} % -> {100 * res['hsp_replan']['success']:.1f} %"
               ". The paper plots the ratio per stage of Nut Assembly (figure, no figures in the "
               "text): above 1 in every stage."]  # fmt: skip
-    _write(run, "replan", lines, rows, log)
+    write_table(run, "replan", lines, rows, log)
     return rows
 
 
@@ -93,5 +85,5 @@ def learned_term(run, episodes: int = 100, batch: int | None = None, log=print) 
             f"[{r['ci95_low']:.1f}, {r['ci95_high']:.1f}] | {theirs} |"
         )
     lines += ["", f"{episodes} episodes per variant ({json.dumps(variants)})."]
-    _write(run, "learned_term", lines, rows, log)
+    write_table(run, "learned_term", lines, rows, log)
     return rows

@@ -3,9 +3,10 @@ held-out initiation-pose error of the BC predictor, of the first distillation it
 teacher's rollouts) and of the second (DAgger-style, on the student's own rollouts, for the
 stages Table 6 lists), from the distill step's report (distill/report.json)."""
 
-import csv
 import json
 import pathlib
+
+from rgen_jax.experiments.tables import write_table
 
 
 def distill_iterations(run, log=print) -> list[dict]:
@@ -41,10 +42,5 @@ def distill_iterations(run, log=print) -> list[dict]:
             f"| {row['stage']} | {cell(row, 'bc')} | {cell(row, 'iteration_1')} | "
             f"{cell(row, 'iteration_2')} | {row['held_out_samples']} |"
         )
-    (run / "distill_iterations.md").write_text("\n".join(lines) + "\n")
-    with open(run / "distill_iterations.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    log("\n".join(lines))
+    write_table(run, "distill_iterations", lines, rows, log)
     return rows

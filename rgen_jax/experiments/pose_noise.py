@@ -4,13 +4,13 @@ N(0, sigma^2)), by default on Nut Assembly's second stage. HSP-Priv (the privile
 poses) runs with the noise on that stage's pose alone; every sigma is one variant of one pooled
 batch (a `Mode` per environment), so a single compiled rollout serves the whole sweep."""
 
-import csv
 import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rgen_jax.experiments.tables import write_table
 from rgen_jax.policy import evaluation
 from rgen_jax.policy import hsp as hsp_lib
 
@@ -83,13 +83,8 @@ def pose_noise(run, stage: int = 1, episodes: int = 100, batch: int | None = Non
         "The paper (section 4.1, figure) shows the stage's success dropping sharply "
         "with the noise on Nut Assembly's second stage; it publishes no figures.",
     ]
-    (run / "pose_noise.md").write_text("\n".join(lines) + "\n")
-    with open(run / "pose_noise.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_table(run, "pose_noise", lines, rows, log)
     _plot(run / "pose_noise.png", rows, f"{cfg.task}: stage {stage} ({name})")
-    log("\n".join(lines))
     return rows
 
 

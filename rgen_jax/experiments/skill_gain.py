@@ -8,9 +8,10 @@ steps of the successful episodes. The paper's row averages over the stages the s
 gain (percentage points) and the efficiency gain (fewer steps, % of the base's).
 """
 
-import csv
 import json
 import pathlib
+
+from rgen_jax.experiments.tables import write_table
 
 # The paper's Table 2 (improvement in %, averaged over each task's fine-tuned stages).
 PAPER_SKILL_GAIN = {
@@ -84,10 +85,5 @@ def skill_gain(run: str | pathlib.Path, log=print) -> dict:
     theirs = "-" if paper is None else f"{paper['success']:.2f} / {paper['efficiency']:.2f}"
     lines += ["", "| improvement (%), success / efficiency | ours | paper |", "|---|---|---|",
               f"| mean over the fine-tuned stages | {ours} | {theirs} |"]  # fmt: skip
-    (run / "skill_gain.md").write_text("\n".join(lines) + "\n")
-    with open(run / "skill_gain.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    log("\n".join(lines))
+    write_table(run, "skill_gain", lines, rows, log)
     return {"task": task, "stages": rows, "mean": mean, "paper": paper}
