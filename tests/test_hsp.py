@@ -353,14 +353,16 @@ def test_reservoir_keeps_a_uniform_sample_of_the_eligible_steps():
 def test_osc_connect_trajectories_replay_as_valid_robomimic_files(setup, tmp_path):
     """With `connect_osc` a rollout is one OSC action sequence (the end-to-end data): the
     connect segment hands over to the skill with grip_site at its last waypoint's pose (within
-    1 cm and 3 degrees), and the recorded trajectories, written as a robomimic file, replay
-    open loop from the same resets to the recorded states."""
+    the 1 cm and 0.05 rad of `osc_arrival`, before `osc_extra_steps` ran out), and the recorded
+    trajectories, written as a robomimic file, replay open loop from the same resets to the
+    recorded states."""
     task, policy, models, state = setup
     env = policy.env
     config = dataclasses.replace(policy.config, connect_osc=True)
     osc = hsp_lib.HSP(task, env, policy.sources, policy.graphdefs, CFG, config)
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
-    horizon = 40
+    # A segment takes at most planner.steps (60) + settle_steps (5) + osc_extra_steps (40).
+    horizon = 110
     rollout = jax.jit(
         lambda keys: osc.rollout(
             models, hsp_lib.mode(priv_pose=True), keys, horizon, trajectory=True
@@ -369,9 +371,11 @@ def test_osc_connect_trajectories_replay_as_valid_robomimic_files(setup, tmp_pat
     h, _, _, _, traj = jax.device_get(rollout(keys))
     traj = jax.tree.map(lambda x: np.swapaxes(np.asarray(x), 0, 1), traj)  # (B, T, ...)
     phase, stage = traj["skill_info"]["phase"], traj["skill_info"]["stage"]
+    firsts = []
     for i in range(len(keys)):
         # The teacher's one plan of stage 0, then its skill (the untrained one never grasps).
         first = int(np.argmax(phase[i] == hsp_lib.SKILL))
+        firsts.append(first)
         assert first > config.settle_steps and (phase[i, :first] == hsp_lib.CONNECT).all()
         assert (stage[i] == 0).all() and int(h.plans[i]) == 1
         q_last = h.targets[i, int(h.needed[i]) - 1]
@@ -380,7 +384,9 @@ def test_osc_connect_trajectories_replay_as_valid_robomimic_files(setup, tmp_pat
         eef = traj["datagen_info"]["eef_pose"][i, first]
         err = float(np.linalg.norm(eef[:3, 3] - np.asarray(pos)))
         ang = np.degrees(float(geometry.rotation_angle(jnp.asarray(eef[:3, :3]), rot)))
-        assert err < 0.01 and ang < 3.0, (i, err, ang)
+        assert err < 0.01 and ang < np.degrees(0.05), (i, err, ang)
+        budget = int(h.needed[i]) + config.settle_steps + config.osc_extra_steps
+        assert first < budget, (i, first, budget)  # arrived, not timed out
         moved = np.linalg.norm(eef[:3, 3] - traj["datagen_info"]["eef_pose"][i, 0, :3, 3])
         assert moved > 0.05, moved
     assert np.abs(traj["actions"]).max() <= 1.0 and traj["actions"].shape[-1] == 7
@@ -399,4 +405,11 @@ def test_osc_connect_trajectories_replay_as_valid_robomimic_files(setup, tmp_pat
     nq = task.model.nq
     for i, demo in enumerate(read):
         qpos = np.asarray(replay(keys[i], jnp.asarray(demo["actions"])))
-        np.testing.assert_allclose(qpos, demo["states"][:, :nq], atol=1e-3)
+        # Closed loop and open loop are two compiled programs: float round-off, which contacts
+        # amplify once the untrained skill knocks the needle (it ran 5 cm apart within 30 steps
+        # of a push), so the whole scene is compared through the connect segment, the arm to
+        # the end.
+        robot = np.concatenate([env.robot.arm_qpos, env.robot.finger_qpos])
+        np.testing.assert_allclose(qpos[:, robot], demo["states"][:, robot], atol=5e-3)
+        n = firsts[i] + 1
+        np.testing.assert_allclose(qpos[:n], demo["states"][:n, :nq], atol=1e-3)

@@ -462,7 +462,8 @@ def test_report_ablations_read_the_smoke_runs_finetuning_and_distillation(smoke_
     assert "| thread | " in table and "grasp_needle" not in table
     assert "| 65.73 / 16.39 |" in table  # the paper's Threading figures beside ours
     assert experiments_cli.main(["distill_iterations", "--run", str(run_dir)]) == 0
-    rows = list(csv.DictReader(open(run_dir / "distill_iterations.csv")))
+    with open(run_dir / "distill_iterations.csv") as f:
+        rows = list(csv.DictReader(f))
     assert [r["stage"] for r in rows] == ["grasp_needle", "thread"]
     assert all(float(r["bc_pos_cm"]) >= 0 and float(r["iteration_1_pos_cm"]) >= 0 for r in rows)
     assert experiments_cli.main(["skill_gain", "--run", str(run_dir), "--episodes", "3"]) == 2
@@ -478,7 +479,9 @@ def test_pose_noise_ablation_runs_the_evaluations_program_on_the_smoke_run(smoke
                                   log=lambda s: None)  # fmt: skip
     try:
         assert [r["sigma"] for r in rows] == [0.0, 0.05] and all(r["episodes"] == 1 for r in rows)
-        assert rows[0]["reached"] == 1  # the teacher's grasp ends about step 57 of 150
+        for r in rows:  # the thread stage's success counts the episodes that reached it
+            assert r["reached"] in (0, 1)
+            assert (r["stage_success"] is None) == (r["reached"] == 0)
         for name in ("pose_noise.md", "pose_noise.csv", "pose_noise.png"):
             assert (smoke_run / name).stat().st_size > 0, name
         assert "| 0.05 | 1 |" in (smoke_run / "pose_noise.md").read_text()

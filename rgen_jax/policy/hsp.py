@@ -68,6 +68,9 @@ class HSPConfig:
       one OSC action sequence (the end-to-end distillation's data, the paper's App. C.6).
     action_noise: standard deviation of Gaussian noise on the arm part of every OSC action
       executed (the end-to-end data's 0.01, App. C.6), clipped to [-1, 1]; 0 adds none.
+    osc_arrival: with `connect_osc`, (m, rad): a segment ends when grip_site is this close to
+      its last waypoint's pose (and `settle_steps` after the path), or
+    osc_extra_steps: control steps after that at the latest.
     """
 
     replan_threshold: float = 0.05
@@ -80,6 +83,8 @@ class HSPConfig:
     planner: planner_lib.PlannerConfig = planner_lib.PlannerConfig()
     connect_osc: bool = False
     action_noise: float = 0.0
+    osc_arrival: tuple[float, float] = (0.01, 0.05)
+    osc_extra_steps: int = 40
 
 
 @struct.dataclass
@@ -425,6 +430,17 @@ class HSP:
         cfg = self.config
         t = jnp.where(h.phase == CONNECT, h.t + 1, h.t)
         arrived = (h.phase == CONNECT) & (t >= h.needed + cfg.settle_steps)
+        if cfg.connect_osc:
+            # The OSC lags a joint-speed path (it covers a fraction of each delta per step), so
+            # the segment ends once grip_site is at the last waypoint's pose, or
+            # `osc_extra_steps` later at the latest.
+            q_last = h.targets[jnp.clip(h.needed - 1, 0, h.targets.shape[0] - 1)]
+            pos, rot = self.planner.ik.eef_pose(q_last, s.data.qpos)
+            site = self.env.robot.eef_site
+            dpos = jnp.linalg.norm(s.data.site_xpos[site] - pos)
+            drot = geometry.rotation_angle(s.data.site_xmat[site].reshape(3, 3), rot)
+            close = (dpos < cfg.osc_arrival[0]) & (drot < cfg.osc_arrival[1])
+            arrived = arrived & (close | (t >= h.needed + cfg.settle_steps + cfg.osc_extra_steps))
 
         def classifier():
             def prob(stacked):
