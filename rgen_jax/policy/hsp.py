@@ -8,7 +8,8 @@ Every environment is in its own stage and phase:
       delta poses towards its waypoints' forward kinematics). With replanning on, `I(o)` is
       queried at every step and a new segment is planned from where the arm is whenever the
       paper's pose distance (App. D) to the current target exceeds `replan_threshold` (0.05).
-      The phase ends `settle_steps` after the segment's last target;
+      The phase ends `settle_steps` after the segment's last target (through the OSC, once the
+      hand is at its pose);
   skill (1): the stage's skill policy acts (OSC) until the stage terminates: the hand-crafted
       predicate (the main results) or the learned classifier (an option); then the next stage.
       With fine-tuned skills (ReinforceGen), a fine-tuned stage's action is the BC skill's
