@@ -64,6 +64,14 @@ class Task(abc.ABC):
     """
 
     name: str = ""
+    # What the task asks, in words (a dataset's language annotation, e.g. LeRobot's task).
+    instruction: str = ""
+    # The task in robomimic / MimicGen files: env_args' env_name without its variant suffix
+    # ("Threading" of "Threading_D0"), and MimicGen's names of the datagen_info object poses and
+    # subtask signals that differ from ours (MimicGen's name -> our body / stage).
+    robomimic_env: str = ""
+    mimicgen_objects: dict[str, str] = {}
+    mimicgen_signals: dict[str, str] = {}
     scene: pathlib.Path
     objects: tuple[str, ...] = ()
     # Free bodies that `placements()` samples, in its order; None means `objects`. An entry of

@@ -186,14 +186,29 @@ def validate(path: str | pathlib.Path) -> dict:
         return env_args
 
 
+def demo_names(group) -> list[str]:
+    """The `demo_<k>` keys of a robomimic `data` group, in numeric order."""
+    return sorted((k for k in group if k.startswith("demo_")), key=lambda s: int(s[5:]))
+
+
+def _load(group) -> dict:
+    return {k: _load(v) if isinstance(v, h5py.Group) else v[()] for k, v in group.items()}
+
+
+def iter_demos(path: str | pathlib.Path):
+    """Validate, then yield `(name, demo)` one demo at a time (numpy arrays, the dict layout of
+    `write_demos`): a file with camera images need not fit in memory."""
+    validate(path)
+    yield from _iter_valid(path)
+
+
+def _iter_valid(path):
+    with h5py.File(path, "r") as f:
+        for name in demo_names(f["data"]):
+            yield name, _load(f["data"][name])
+
+
 def read_demos(path: str | pathlib.Path) -> tuple[list[dict], dict]:
     """Validate, then load every demo into numpy arrays (same dict layout as `write_demos`)."""
     env_args = validate(path)
-
-    def load(group):
-        return {k: load(v) if isinstance(v, h5py.Group) else v[()] for k, v in group.items()}
-
-    with h5py.File(path, "r") as f:
-        names = sorted((k for k in f["data"] if k.startswith("demo_")), key=lambda s: int(s[5:]))
-        demos = [load(f["data"][k]) for k in names]
-    return demos, env_args
+    return [demo for _, demo in _iter_valid(path)], env_args

@@ -27,6 +27,7 @@ from rgen_jax.policy import bc, checkpoint, evaluation
 from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
 from rgen_jax.rl import distill, drq, finetune, skill, terms
+from rgen_jax.sim import render as render_lib
 
 
 def step_source(run: Run, source: str | None, log=print) -> None:
@@ -69,19 +70,12 @@ def step_generate(run: Run, devices: int | None = None, log=print) -> None:
         raise RuntimeError(f"skill-mode generation failed: {err}") from err
 
 
-def render_images(env, demos: list[dict], batch: int = 1024) -> None:
+def render_images(env, demos: list[dict], chunk: int = 1024) -> None:
     """Fill each demo's obs with camera images rendered from its stored states (in place)."""
-    nq = env.mj_model.nq
-    render = jax.jit(jax.vmap(lambda q: env.renderer.render(env.posed(q))))
+    render = render_lib.StateRenderer(env, chunk=chunk)
     for d in demos:
-        qpos = np.asarray(d["states"])[:, :nq]
-        imgs = {c: [] for c in env.renderer.cameras}
-        for i in range(0, len(qpos), batch):
-            out = jax.device_get(render(qpos[i : i + batch]))
-            for c, parts in imgs.items():
-                parts.append(np.asarray(out[c].rgb))
-        for c, parts in imgs.items():
-            d["obs"][f"{c}_image"] = np.concatenate(parts)
+        for c, rgb in render(d["states"]).items():
+            d["obs"][f"{c}_image"] = rgb
 
 
 def bc_config(cfg: PipelineConfig, steps: int, seed: int, images: bool,

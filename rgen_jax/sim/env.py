@@ -210,6 +210,19 @@ class Env:
         data = mjx.camlight(m, mjx.com_pos(m, mjx.kinematics(m, data)))
         return mjx.collision(m, data)
 
+    def state_at(
+        self, qpos: jax.Array, qvel: jax.Array, q_init: jax.Array | None = None,
+        step: jax.Array | int = 0,
+    ) -> State:  # fmt: skip
+        """The state of a stored `qpos`, `qvel` (a dataset's `states`): poses, contacts and the
+        observation refreshed, the controller's goal at the current eef pose. `q_init` is the
+        arm's nullspace target (robosuite's: the episode's initial joints); None: the current."""
+        data = self.refresh(self._data0.replace(qpos=qpos, qvel=qvel))
+        cs = ctl.init_controller(self.robot, data)
+        if q_init is not None:
+            cs = cs.replace(q_init=q_init)
+        return self._make_state(data, cs, jax.random.PRNGKey(0), jnp.asarray(step, jnp.int32))
+
     def posed(self, qpos: jax.Array) -> mjx.Data:
         """Data with body, geom and camera poses of `qpos` (kinematics only; no dynamics).
 

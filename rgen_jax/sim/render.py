@@ -451,3 +451,33 @@ def save_png(path: str | pathlib.Path, rgb: np.ndarray | jax.Array) -> pathlib.P
     path.parent.mkdir(parents=True, exist_ok=True)
     iio.imwrite(path, rgb)
     return path
+
+
+class StateRenderer:
+    """Camera images of stored states (a dataset's `states`, a rollout's qpos trace).
+
+    `env` is an `rgen_jax.sim.Env` with cameras. The states are rendered `chunk` at a time by one
+    compiled `vmap` (the last chunk is padded), so sequences of any length share one program.
+    """
+
+    def __init__(self, env, chunk: int = 256):
+        if env.renderer is None:
+            raise ValueError("the environment has no cameras to render")
+        self.cameras = env.renderer.cameras
+        self.chunk = chunk
+        self._nq = env.mj_model.nq
+        self._render = jax.jit(jax.vmap(lambda q: env.renderer.render(env.posed(q))))
+
+    def __call__(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """`states` (T, >= nq), qpos first -> {camera: (T, H, W, 3) uint8}."""
+        qpos = np.asarray(states, np.float32)[:, : self._nq]
+        n = len(qpos)
+        parts = {c: [] for c in self.cameras}
+        for i in range(0, n, self.chunk):
+            q = qpos[i : i + self.chunk]
+            pad = self.chunk - len(q)
+            q = np.concatenate([q, np.repeat(q[-1:], pad, axis=0)]) if pad else q
+            out = jax.device_get(self._render(q))
+            for c in self.cameras:
+                parts[c].append(np.asarray(out[c].rgb)[: self.chunk - pad])
+        return {c: np.concatenate(p) if p else np.zeros((0,), np.uint8) for c, p in parts.items()}

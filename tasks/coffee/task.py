@@ -63,6 +63,10 @@ CONTACT_DEVIATIONS = (
 
 class Coffee(Task):
     name = "coffee"
+    instruction = "pick up the coffee pod, insert it into the coffee machine and close the lid"
+    robomimic_env = "Coffee"
+    mimicgen_objects = {"coffee_pod": "coffee_pod", "coffee_machine": "coffee_machine_root"}
+    mimicgen_signals = {"grasp": "grasp_pod"}
     contact_deviations = CONTACT_DEVIATIONS
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = (

@@ -100,6 +100,23 @@ CONTACT_DEVIATIONS = coffee.CONTACT_DEVIATIONS + (
 
 class CoffeePreparation(Task):
     name = "coffee_preparation"
+    instruction = (
+        "put the mug under the coffee machine and open its lid, open the drawer, take the pod "
+        "from it, insert the pod and close the lid"
+    )
+    robomimic_env = "CoffeePreparation"
+    mimicgen_objects = {
+        "coffee_pod": "coffee_pod",
+        "coffee_machine": "coffee_machine_root",
+        "drawer": "drawer",
+        "mug": "mug",
+    }
+    mimicgen_signals = {
+        "mug_grasp": "grasp_mug",
+        "mug_place": "place_mug_open_lid",
+        "drawer_open": "open_drawer",
+        "pod_grasp": "grasp_pod",
+    }
     contact_deviations = CONTACT_DEVIATIONS
     full_table_agentview = True
     scene = pathlib.Path(__file__).parent / "scene.xml"

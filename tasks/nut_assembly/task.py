@@ -70,6 +70,8 @@ CONTACT_DEVIATIONS = (
 
 class NutAssembly(Task):
     name = "nut_assembly"
+    instruction = "fit the square nut onto the square peg and the round nut onto the round peg"
+    robomimic_env = "NutAssembly"
     contact_deviations = CONTACT_DEVIATIONS
     source_selection = "nearest"  # MimicGen's nut_assembly config: nearest, k 3
     scene = pathlib.Path(__file__).parent / "scene.xml"

@@ -37,6 +37,10 @@ RING_HALF_OPENING = 0.012  # ring_size[1]: success radius around the ring centre
 
 class Threading(Task):
     name = "threading"
+    instruction = "pick up the needle and thread it through the tripod's ring"
+    robomimic_env = "Threading"
+    mimicgen_objects = {"needle": "needle_obj", "tripod": "tripod_obj"}
+    mimicgen_signals = {"grasp": "grasp_needle"}
     scene = pathlib.Path(__file__).parent / "scene.xml"
     objects = ("needle_obj", "tripod_obj")
     horizon = 400

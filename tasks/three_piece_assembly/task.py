@@ -61,6 +61,8 @@ CONTACT_DEVIATIONS = (
 
 class ThreePieceAssembly(Task):
     name = "three_piece_assembly"
+    instruction = "insert the first piece into the base, then the second piece onto the first"
+    robomimic_env = "ThreePieceAssembly"
     contact_deviations = CONTACT_DEVIATIONS
     full_table_agentview = True
     scene = pathlib.Path(__file__).parent / "scene.xml"

@@ -1,0 +1,1 @@
+"""Datasets out to other ecosystems: `lerobot` writes a demo file as a LeRobot dataset."""
