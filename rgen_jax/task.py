@@ -72,6 +72,8 @@ class Task(abc.ABC):
     robomimic_env: str = ""
     mimicgen_objects: dict[str, str] = {}
     mimicgen_signals: dict[str, str] = {}
+    # robosuite's joints whose names `demos.robomimic.normalise_joint` does not match to ours.
+    robosuite_joints: dict[str, str] = {}
     scene: pathlib.Path
     objects: tuple[str, ...] = ()
     # Free bodies that `placements()` samples, in its order; None means `objects`. An entry of

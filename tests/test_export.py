@@ -99,6 +99,14 @@ def test_joint_names_of_robosuite_map_onto_the_scene():
     row = np.arange(model.nq + model.nv, dtype=float)[None]
     mapped = _robosuite_states(model, row)[0, 1:]
     np.testing.assert_array_equal(np.concatenate([mapped[qi], mapped[vi]]), row[0])
+    # MimicGen's Coffee joints (the lid's hinge named by the task's alias), one extra skipped.
+    coffee = tasks.make("coffee", "D0").model
+    names = [*ROBOSUITE_JOINTS[:9], "coffee_machine_joint0", "coffee_machine_lid_main_joint0",
+             "coffee_pod_joint0", "cup_joint0"]  # fmt: skip
+    types = ["hinge"] * 7 + ["slide"] * 2 + ["free", "hinge", "free", "hinge"]
+    qi, vi, n = robomimic.state_map(coffee, list(zip(names, types, strict=True)),
+                                    tasks.make("coffee", "D0").robosuite_joints)  # fmt: skip
+    assert n == coffee.nq + coffee.nv + 2 and len(set(qi)) == coffee.nq
     # A file whose model lacks one of the scene's joints is refused, naming it.
     layout = robomimic.joint_layout_from_xml(_model_file(model))[:-1]
     with pytest.raises(robomimic.DatasetError, match="needle_joint"):

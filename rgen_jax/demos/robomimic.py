@@ -66,15 +66,18 @@ def joint_layout_from_xml(xml: str) -> list[tuple[str, str]]:
     return joints
 
 
-def state_map(model: mujoco.MjModel, file_joints: list[tuple[str, str]]):
+def state_map(model: mujoco.MjModel, file_joints: list[tuple[str, str]], aliases=None):
     """Index arrays (qpos_idx, qvel_idx) into a file's `[qpos, qvel]` giving this model's qpos and
-    qvel, matching joints by `normalise_joint`. Raises DatasetError naming unmatched joints."""
+    qvel, and the file's vector width, matching joints by `normalise_joint` (a file joint named
+    in `aliases` as this scene's joint of that name). The file's other joints are skipped.
+    Raises DatasetError naming the scene's joints the file lacks."""
+    aliases = aliases or {}
     adr_q, adr_v, where = 0, 0, {}
     for name, jtype in file_joints:
         if jtype not in _SIZES:
             raise DatasetError(f"model_file: joint '{name}' has unknown type '{jtype}'")
         nq, nv = _SIZES[jtype]
-        key = normalise_joint(name)
+        key = normalise_joint(aliases.get(name, name))
         if key in where:
             raise DatasetError(f"model_file: joints '{where[key][3]}' and '{name}' have one name")
         where[key] = (adr_q, adr_v, jtype, name)
@@ -171,7 +174,8 @@ def read_foreign(path: str | pathlib.Path, task) -> tuple[list[Demo], dict]:
                 raise DatasetError(f"{where}: states {states.shape} and actions {actions.shape} "
                                    "disagree in length")  # fmt: skip
             if "model_file" in g.attrs:
-                qi, vi, n = state_map(model, joint_layout_from_xml(g.attrs["model_file"]))
+                layout = joint_layout_from_xml(g.attrs["model_file"])
+                qi, vi, n = state_map(model, layout, task.robosuite_joints)
                 if states.shape[1] not in (n, n + 1):
                     raise DatasetError(f"{where}/states: {states.shape[1]} columns, its model_file "
                                        f"has {n} (qpos, qvel) entries")  # fmt: skip

@@ -34,6 +34,7 @@ def main(argv=None) -> int:
         help="video quality (constant rate factor, 0-51; lower is better)",
     )
     lr.add_argument("--codec", default=lerobot.VideoConfig.codec, help="libx264 or libsvtav1")
+    lr.add_argument("--episodes", type=int, default=None, help="export the first N demos only")
     lr.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
     cameras = None
@@ -43,6 +44,8 @@ def main(argv=None) -> int:
         p.error(f"--crf must be within 0-51, got {args.crf}")
     if args.fps <= 0:
         p.error(f"--fps must be positive, got {args.fps}")
+    if args.episodes is not None and args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
     import jax  # noqa: PLC0415
 
     # MJX kinematics in float32 need full-precision matmuls (TF32 on GPUs perturbs poses).
@@ -50,7 +53,7 @@ def main(argv=None) -> int:
     try:
         summary = lerobot.export_lerobot(
             args.dataset, args.out, fps=args.fps, cameras=cameras, overwrite=args.overwrite,
-            video=lerobot.VideoConfig(codec=args.codec, crf=args.crf),
+            video=lerobot.VideoConfig(codec=args.codec, crf=args.crf), max_episodes=args.episodes,
             log=lambda s: print(s, file=sys.stderr),
         )  # fmt: skip
     except (hdf5.DatasetError, ValueError, FileExistsError, KeyError) as err:

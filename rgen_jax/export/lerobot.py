@@ -182,6 +182,7 @@ def export_lerobot(
     video: VideoConfig = VideoConfig(),
     overwrite: bool = False,
     render_chunk: int = 256,
+    max_episodes: int | None = None,
     log=print,
 ) -> dict:
     """Write `dataset` (a robomimic-format HDF5 of one of the tasks) as a LeRobot dataset at `out`.
@@ -191,6 +192,7 @@ def export_lerobot(
         task's cameras (rendered from the states) when it has none; () writes no video.
       fps: the dataset's frame rate (20: robosuite's control frequency).
       overwrite: replace an existing `out`; otherwise an existing `out` is an error.
+      max_episodes: export only the file's first demos (None: all).
     Returns a summary: episodes, frames, cameras, rendered cameras, wall time, bytes written.
 
     The dataset is written under `<out>.tmp` and renamed when complete, so a killed export leaves
@@ -209,6 +211,8 @@ def export_lerobot(
         raise ValueError(f"--out {out} would replace the dataset {dataset}")
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
+    if max_episodes is not None and max_episodes < 1:
+        raise ValueError(f"max_episodes must be >= 1, got {max_episodes}")
     task = task_registry.make(env_args["task"], env_args["variant"])
     stored = tuple(env_args.get("cameras", ()))
     cameras = (stored or task.cameras) if cameras is None else tuple(cameras)
@@ -227,7 +231,7 @@ def export_lerobot(
         shutil.rmtree(tmp)
     try:
         num, frames = _write(tmp, dataset, env_args, task, cameras, to_render, renderer, fps,
-                             video, success_signal, log, t0)  # fmt: skip
+                             video, success_signal, max_episodes, log, t0)  # fmt: skip
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -252,13 +256,15 @@ def _check_keys(dataset: pathlib.Path, success_signal: str, stored_cameras) -> N
 
 
 def _write(tmp, dataset, env_args, task, cameras, to_render, renderer, fps, video,
-           success_signal, log, t0) -> tuple[int, int]:  # fmt: skip
+           success_signal, max_episodes, log, t0) -> tuple[int, int]:  # fmt: skip
     """The dataset's files under `tmp`; returns (episodes, frames)."""
     (tmp / "meta").mkdir(parents=True)
     obs_names = {"action": list(ACTION_NAMES),
                  "observation.state": [n for _, names in PROPRIO for n in names]}  # fmt: skip
     episodes, ep_stats, start, features, sizes = [], [], 0, None, {}
     for k, (name, demo) in enumerate(hdf5.iter_demos(dataset)):
+        if max_episodes is not None and k >= max_episodes:
+            break
         cols = _columns(demo, success_signal)
         n = len(cols["action"])
         chunk = k // CHUNKS_SIZE

@@ -65,6 +65,7 @@ class Coffee(Task):
     name = "coffee"
     instruction = "pick up the coffee pod, insert it into the coffee machine and close the lid"
     robomimic_env = "Coffee"
+    robosuite_joints = {"coffee_machine_lid_main_joint0": "coffee_machine_lid_hinge"}
     mimicgen_objects = {"coffee_pod": "coffee_pod", "coffee_machine": "coffee_machine_root"}
     mimicgen_signals = {"grasp": "grasp_pod"}
     contact_deviations = CONTACT_DEVIATIONS

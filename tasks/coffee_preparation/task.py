@@ -105,6 +105,10 @@ class CoffeePreparation(Task):
         "from it, insert the pod and close the lid"
     )
     robomimic_env = "CoffeePreparation"
+    robosuite_joints = {
+        "coffee_machine_lid_main_joint0": "coffee_machine_lid_hinge",
+        "CabinetObject_goal_slidey": "goal_slidey",
+    }
     mimicgen_objects = {
         "coffee_pod": "coffee_pod",
         "coffee_machine": "coffee_machine_root",
