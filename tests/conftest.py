@@ -103,6 +103,7 @@ _ORDER = (
     "test_coffee.py",
     "test_controller.py",
     "test_rl.py",
+    "test_export.py",
     "test_threading.py",
     "test_parallel.py",
     "test_rrt.py",

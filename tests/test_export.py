@@ -263,3 +263,22 @@ def test_export_refuses_bad_files_and_writes_nothing(threading_d0_source, tmp_pa
     with pytest.raises(SystemExit):
         export_cli.main(["lerobot", "--dataset", str(short), "--out", str(out), "--crf", "70"])
     assert "--crf must be within 0-51" in capsys.readouterr().err
+
+
+def test_export_takes_the_files_own_images(threading_d0_source, tmp_path, capsys):
+    demos, env_args = hdf5.read_demos(threading_d0_source)
+    demo = demos[0]
+    n = len(demo["actions"])
+    # Smooth frames (a colour ramp over time) that H.264 keeps within a level or two.
+    ramp = np.linspace(0, 255, n)[:, None, None, None]
+    frames = np.broadcast_to(ramp * np.array([1.0, 0.5, 0.25]), (n, 84, 84, 3)).astype(np.uint8)
+    demo["obs"]["agentview_image"] = frames
+    stored = tmp_path / "with_images.hdf5"
+    hdf5.write_demos(stored, [demo], {**env_args, "cameras": ["agentview"]})
+    out = tmp_path / "lerobot"
+    assert export_cli.main(["lerobot", "--dataset", str(stored), "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["cameras"] == ["agentview"] and summary["rendered"] == []
+    decoded = lerobot.read_episode(out, 0)["videos"]["observation.images.agentview"]
+    assert decoded.shape == frames.shape
+    assert np.abs(decoded.astype(int) - frames.astype(int)).max() <= 3

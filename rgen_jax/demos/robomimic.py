@@ -304,7 +304,7 @@ def annotate(
         raise ValueError(f"batch must be >= 1, got {batch}")
     probe = task_registry.make(task_name, "D0" if variant is None else variant)
     demos, env_args = read_foreign(source, probe)
-    variant = variant or _task_of(env_args, source)[1] or "D0"
+    variant = variant or (_task_of(env_args, source)[1] if env_args else None) or "D0"
     cfg = EnvConfig(horizon=probe.horizon, cameras=(), terminate_on_success=False)
     task = task_registry.make(task_name, variant, env_config=cfg)
     env = task.make_env()

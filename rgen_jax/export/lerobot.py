@@ -214,9 +214,9 @@ def export_lerobot(
     if max_episodes is not None and max_episodes < 1:
         raise ValueError(f"max_episodes must be >= 1, got {max_episodes}")
     task = task_registry.make(env_args["task"], env_args["variant"])
-    stored = tuple(env_args.get("cameras", ()))
+    stored = tuple(env_args.get("cameras") or ())
     cameras = (stored or task.cameras) if cameras is None else tuple(cameras)
-    image_size = tuple(env_args.get("image_size", (84, 84)))
+    image_size = tuple(env_args.get("image_size") or (84, 84))
     to_render = tuple(c for c in cameras if c not in stored)
     renderer = None
     if to_render:
