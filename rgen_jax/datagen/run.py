@@ -299,23 +299,8 @@ def generate_dataset(task_name: str, source: str | pathlib.Path, out: str | path
         kept.extend(read_part(path)[0])
         if len(kept) >= num:
             break
-    m = task.model
     env_args = {
-        "task": task.name,
-        "variant": task.variant,
-        "horizon": task.horizon,
-        "cameras": [],
-        "objects": list(task.objects),
-        "stages": [
-            {"name": s.name, "reference_object": s.reference_object, "offset": list(s.offset)}
-            for s in task.stages()
-        ],
-        "sim": {
-            "timestep": float(m.opt.timestep),
-            "n_substeps": task.env_config.n_substeps,
-            "solver_iterations": int(m.opt.iterations),
-            "impratio": float(m.opt.impratio),
-        },
+        **hdf5.scene_args(task, task.env_config),
         "generation": {
             "mode": mode,
             "source": str(source),

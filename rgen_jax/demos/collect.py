@@ -121,30 +121,8 @@ def collect_dataset(task_name: str, out: str | os.PathLike, *, num: int = 10,
         raise CollectionIncomplete(
             f"only {len(demos)} of {num} demos succeeded in {attempts} attempts"
         )
-    m = task.model
     env_args = {
-        "task": task.name,
-        "variant": task.variant,
-        "horizon": task.horizon,
-        "cameras": list(config.cameras),
-        "image_size": [config.render.height, config.render.width],
-        "objects": list(task.objects),
-        "stages": [
-            {
-                "name": s.name,
-                "reference_object": s.reference_object,
-                "offset": list(s.offset),
-                "has_termination": s.termination is not None,
-            }
-            for s in task.stages()
-        ],
-        "sim": {
-            "timestep": float(m.opt.timestep),
-            "n_substeps": config.n_substeps,
-            "solver_iterations": int(m.opt.iterations),
-            "cone": "elliptic" if int(m.opt.cone) == 1 else "pyramidal",
-            "impratio": float(m.opt.impratio),
-        },
+        **hdf5.scene_args(task, config),
         "collection": {
             "attempts": attempts,
             "successes": n_success,

@@ -61,6 +61,36 @@ def record_step(task, env, state, action) -> dict:
     }
 
 
+def scene_args(task, config) -> dict:
+    """The env_args every file of this project starts with: the task, its variant and stages,
+    the episode and camera settings of `config` (an `EnvConfig`) and the simulator's options."""
+    m = task.model
+    return {
+        "task": task.name,
+        "variant": task.variant,
+        "horizon": task.horizon,
+        "cameras": list(config.cameras),
+        "image_size": [config.render.height, config.render.width],
+        "objects": list(task.objects),
+        "stages": [
+            {
+                "name": s.name,
+                "reference_object": s.reference_object,
+                "offset": list(s.offset),
+                "has_termination": s.termination is not None,
+            }
+            for s in task.stages()
+        ],  # fmt: skip
+        "sim": {
+            "timestep": float(m.opt.timestep),
+            "n_substeps": config.n_substeps,
+            "solver_iterations": int(m.opt.iterations),
+            "cone": "elliptic" if int(m.opt.cone) == 1 else "pyramidal",
+            "impratio": float(m.opt.impratio),
+        },
+    }
+
+
 class DatasetError(ValueError):
     """A demonstration file that is missing, truncated or laid out wrongly."""
 

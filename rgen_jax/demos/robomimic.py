@@ -291,6 +291,7 @@ def annotate(
     written."""
     import tasks as task_registry  # noqa: PLC0415 (by name: the task registry)
     from rgen_jax.sim import EnvConfig  # noqa: PLC0415
+    from rgen_jax.sim import render as render_lib  # noqa: PLC0415
 
     t0 = time.perf_counter()
     source, out = pathlib.Path(source), pathlib.Path(out)
@@ -365,22 +366,9 @@ def annotate(
         "reproduced": sum(e["reproduced"] for e in per_demo),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
+    render = render_lib.RenderConfig(height=int(size[0]), width=int(size[1]))
     out_args = {
-        "task": task.name,
-        "variant": variant,
-        "horizon": task.horizon,
-        "cameras": cameras,
-        "image_size": [int(x) for x in size],
-        "objects": list(task.objects),
-        "stages": [
-            {
-                "name": s.name,
-                "reference_object": s.reference_object,
-                "offset": list(s.offset),
-                "has_termination": s.termination is not None,
-            }
-            for s in task.stages()
-        ],  # fmt: skip
+        **hdf5.scene_args(task, dataclasses.replace(cfg, cameras=tuple(cameras), render=render)),
         "imported": {**summary, "source_env_args": env_args},
     }
     hdf5.write_demos(out, written, out_args, overwrite=overwrite)
