@@ -79,9 +79,13 @@ def test_pose_noise_adds_the_papers_gaussian_to_position_and_rotation_vector():
     np.testing.assert_allclose(geometry.noisy_pose(T, 0.0, keys[0]), T, atol=1e-6)
 
 
-def _fake_results(success, stages):
+def _fake_results(success, stages, errors=None):
+    errors = errors or {}
     return {"success": success, "ci95": [success - 0.1, success + 0.1], "episodes": 10,
-            "stage_success": stages}  # fmt: skip
+            "stage_success": stages,
+            "pose_target_error": {s: {"episodes": 10, "pos_m": errors.get(s, (None, None))[0],
+                                      "rot_deg": errors.get(s, (None, None))[1]}
+                                  for s in stages}}  # fmt: skip
 
 
 def test_replan_and_learned_term_tabulate_the_evaluations_beside_the_paper(tmp_path, monkeypatch):
@@ -91,8 +95,12 @@ def test_replan_and_learned_term_tabulate_the_evaluations_beside_the_paper(tmp_p
     (tmp_path / "models" / "residual").mkdir(parents=True)
     asked = []
     fixed = {
-        "hsp": _fake_results(0.2, {"grasp": 0.5, "place": 0.25}),
-        "hsp_replan": _fake_results(0.4, {"grasp": 0.8, "place": 0.5}),
+        "hsp": _fake_results(
+            0.2, {"grasp": 0.5, "place": 0.25}, {"grasp": (0.04, 20.0), "place": (0.02, 8.0)}
+        ),
+        "hsp_replan": _fake_results(
+            0.4, {"grasp": 0.8, "place": 0.5}, {"grasp": (0.01, 5.0), "place": (None, None)}
+        ),
         "reinforcegen": _fake_results(0.9, {}),
         "reinforcegen_learned_term": _fake_results(0.8, {}),
     }
@@ -106,7 +114,12 @@ def test_replan_and_learned_term_tabulate_the_evaluations_beside_the_paper(tmp_p
         task="nut_assembly"))  # fmt: skip
     rows = replan(tmp_path, episodes=10, log=lambda s: None)
     assert [r["ratio"] for r in rows] == pytest.approx([1.6, 2.0])
-    assert "| place | 25.0 | 50.0 | 2.00 |" in (tmp_path / "replan.md").read_text()
+    assert [r["err_cm_ratio"] for r in rows] == pytest.approx([0.25, None])
+    assert [r["err_deg_ratio"] for r in rows] == pytest.approx([0.25, None])
+    table = (tmp_path / "replan.md").read_text()
+    assert "| grasp | 50.0 | 80.0 | 1.60 | 4.0 / 20.0 | 1.0 / 5.0 | 0.25 / 0.25 |" in table
+    # A stage no replanned episode reached has no error to compare.
+    assert "| place | 25.0 | 50.0 | 2.00 | 2.0 / 8.0 | - / - | - / - |" in table
     rows = learned_term(tmp_path, episodes=10, log=lambda s: None)
     assert [r["paper"] for r in rows] == [85.80, 84.60]
     table = (tmp_path / "learned_term.md").read_text()

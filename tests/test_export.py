@@ -255,6 +255,7 @@ def test_export_refuses_bad_files_and_writes_nothing(threading_d0_source, tmp_pa
         (short, "num_samples", []),
         (tmp_path / "nope.hdf5", "no such file", []),
         (threading_d0_source, "scene has no camera 'nocam'", ["--cameras", "nocam"]),
+        (threading_d0_source, "video encoder 'nope' is not", ["--codec", "nope"]),
     ):
         assert export_cli.main(["lerobot", "--dataset", str(path), "--out", str(out), *extra]) == 2
         err = capsys.readouterr().err

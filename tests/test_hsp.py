@@ -115,8 +115,20 @@ def test_phases_advance_connect_skill_next_stage_done(setup):
     for t in range(3 + settle - 1):
         h = advance(models, md, h, state)
         assert int(h.phase) == hsp_lib.CONNECT, t
+    assert not bool(h.reached.any())
+    before = h
     h = advance(models, md, h, state)
     assert int(h.phase) == hsp_lib.SKILL
+    # The skill began: the target the connect went to (here the identity) is scored against
+    # the teacher's pose of the stage's kept source at this state.
+    _, teacher = jax.jit(policy.teacher_pose)(h.rng, state.data, 0, keep=h.src)
+    assert h.reached.tolist() == [True, False]
+    np.testing.assert_allclose(h.target_err[0, 0], np.linalg.norm(teacher[:3, 3]), rtol=1e-5)
+    angle = np.arccos(np.clip((np.trace(np.asarray(teacher[:3, :3])) - 1) / 2, -1, 1))
+    np.testing.assert_allclose(h.target_err[0, 1], angle, atol=1e-3)
+    np.testing.assert_array_equal(h.target_err[1], [0.0, 0.0])
+    exact = advance(models, md, before.replace(target=teacher), state)
+    np.testing.assert_allclose(exact.target_err[0], [0.0, 0.0], atol=1e-3)
     # Nothing is grasped at a reset: the hand-crafted grasp termination keeps the skill going.
     h2 = advance(models, md, h, state)
     assert int(h2.phase) == hsp_lib.SKILL and int(h2.stage) == 0

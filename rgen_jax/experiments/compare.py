@@ -2,8 +2,9 @@
 batch per comparison, into RUN/ablation_<name>/), tabulated beside the paper's figures:
 
   replan        App. F.1 (Nut Assembly): per-stage success with real-time replanning (HSP +
-                Replan) against without (HSP), and their ratio, the figure's top panel (its
-                bottom panel, the pose target error, is not measured here).
+                Replan) against without (HSP) and their ratio (the figure's top panel), and
+                the pose target error where each skill began, against the privileged
+                teacher's pose, with its ratio (the bottom panel).
   learned_term  App. F.2, Table 7: ReinforceGen with the hand-crafted ("oracle") termination
                 against the learned termination classifier.
 """
@@ -45,21 +46,41 @@ def replan(run, episodes: int = 100, batch: int | None = None, log=print) -> lis
     rows = []
     for stage, off in res["hsp"]["stage_success"].items():
         on = res["hsp_replan"]["stage_success"][stage]
-        rows.append({"stage": stage, "hsp": 100 * off, "hsp_replan": 100 * on,
-                     "ratio": on / off if off > 0 else None})  # fmt: skip
+        err_off = res["hsp"]["pose_target_error"][stage]
+        err_on = res["hsp_replan"]["pose_target_error"][stage]
+        row = {"stage": stage, "hsp": 100 * off, "hsp_replan": 100 * on,
+               "ratio": on / off if off > 0 else None}  # fmt: skip
+        for key, scale in (("pos_m", 100.0), ("rot_deg", 1.0)):
+            a, b = err_off[key], err_on[key]
+            unit = "cm" if key == "pos_m" else "deg"
+            row[f"err_{unit}_hsp"] = None if a is None else scale * a
+            row[f"err_{unit}_hsp_replan"] = None if b is None else scale * b
+            row[f"err_{unit}_ratio"] = b / a if a and b is not None else None
+        rows.append(row)
+
+    def fmt(x, spec=".1f"):
+        return "-" if x is None else format(x, spec)
+
     lines = [
         f"# {task}: real-time replanning per stage (the paper's App. F.1)",
         "",
-        "| stage | HSP % | HSP + Replan % | ratio (replan / none) |",
-        "|---|---|---|---|",
+        "| stage | HSP % | HSP + Replan % | ratio | target error HSP (cm / deg) | "
+        "HSP + Replan (cm / deg) | error ratio (cm / deg) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
-        lines.append(f"| {r['stage']} | {r['hsp']:.1f} | {r['hsp_replan']:.1f} | {ratio} |")
+        lines.append(
+            f"| {r['stage']} | {r['hsp']:.1f} | {r['hsp_replan']:.1f} | {fmt(r['ratio'], '.2f')} "
+            f"| {fmt(r['err_cm_hsp'])} / {fmt(r['err_deg_hsp'])} "
+            f"| {fmt(r['err_cm_hsp_replan'])} / {fmt(r['err_deg_hsp_replan'])} "
+            f"| {fmt(r['err_cm_ratio'], '.2f')} / {fmt(r['err_deg_ratio'], '.2f')} |"
+        )
     lines += ["", f"{episodes} episodes per variant; task success "
               f"{100 * res['hsp']['success']:.1f} % -> {100 * res['hsp_replan']['success']:.1f} %"
-              ". The paper plots the ratio per stage of Nut Assembly (figure, no figures in the "
-              "text): above 1 in every stage."]  # fmt: skip
+              ". The target error is the connect's pose target against the privileged "
+              "teacher's pose at the step each skill began (episodes that got there). The paper "
+              "plots both ratios per stage of Nut Assembly (no figures in the text): success "
+              "above 1 and error below 1 in every stage."]  # fmt: skip
     write_table(run, "replan", lines, rows, log)
     return rows
 

@@ -211,6 +211,10 @@ def export_lerobot(
         raise ValueError(f"--out {out} would replace the dataset {dataset}")
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
+    try:
+        av.codec.Codec(video.codec, "w")
+    except Exception as err:  # PyAV raises its own UnknownCodecError
+        raise ValueError(f"video encoder {video.codec!r} is not in this PyAV build: {err}") from err
     if max_episodes is not None and max_episodes < 1:
         raise ValueError(f"max_episodes must be >= 1, got {max_episodes}")
     task = task_registry.make(env_args["task"], env_args["variant"])

@@ -5,7 +5,8 @@ jitted batch of `batch` environments (`HSP.rollout` with a per-environment `Mode
 GPU costs about what one variant alone does, since a batched MJX step is latency-bound. Episode
 `i` of a seed starts from the same reset under every variant. Per variant: success rate (mean
 over seeds, and a Wilson 95 % interval on all episodes pooled), per-stage success (the share of
-episodes in which each stage terminated), mean control steps of successful episodes, planner
+episodes in which each stage terminated), the pose target error where each stage's skill began
+(against the privileged teacher's pose), mean control steps of successful episodes, planner
 calls / failures / replans per episode, unstable episodes (counted as failures and reported),
 and episodes per second.
 """
@@ -153,6 +154,19 @@ def evaluate(
             "episodes": int(len(ok)),
             "stage_success": {
                 name: float(h.stage_done[:, k].mean()) for k, name in enumerate(stage_names)
+            },
+            # Where each stage's skill began: the connect's pose target against the teacher's.
+            "pose_target_error": {
+                name: {
+                    "episodes": int(h.reached[:, k].sum()),
+                    "pos_m": float(h.target_err[h.reached[:, k], k, 0].mean())
+                    if h.reached[:, k].any()
+                    else None,
+                    "rot_deg": float(np.degrees(h.target_err[h.reached[:, k], k, 1].mean()))
+                    if h.reached[:, k].any()
+                    else None,
+                }
+                for k, name in enumerate(stage_names)
             },
             "mean_steps_success": float(h.steps[ok].mean()) if ok.any() else None,
             "plans_per_episode": float(h.plans.mean()),

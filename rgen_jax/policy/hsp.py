@@ -169,6 +169,10 @@ class HSPState:
       stage_done: (K,) bool stages that terminated.
       end_state: (K, D) the privileged state (`nets.STATE_LOWDIM`) at the step each stage
         terminated (zeros where it did not): the success predictors' inputs.
+      target_err: (K, 2) per stage, where its skill began (`reached`), how far the pose target
+        the connect went to was from the privileged teacher's pose at that step (its source
+        kept): position (m), rotation (rad); the replanning study's pose target error.
+      reached: (K,) bool stages whose skill phase began.
       success: () bool the task succeeded at some step.
       unstable: () bool the simulation blew up at some step.
       steps: () int32 control steps until success (or so far).
@@ -189,6 +193,8 @@ class HSPState:
     src: jax.Array
     stage_done: jax.Array
     end_state: jax.Array
+    target_err: jax.Array
+    reached: jax.Array
     success: jax.Array
     unstable: jax.Array
     steps: jax.Array
@@ -337,6 +343,8 @@ class HSP:
             src=z,
             stage_done=jnp.zeros(self.n_stages, bool),
             end_state=jnp.zeros((self.n_stages, state_size(state.obs))),
+            target_err=jnp.zeros((self.n_stages, 2)),
+            reached=jnp.zeros(self.n_stages, bool),
             success=jnp.zeros((), bool),
             unstable=jnp.zeros((), bool),
             steps=z,
@@ -467,6 +475,11 @@ class HSP:
         this = jnp.arange(self.n_stages) == h.stage
         stage_done = h.stage_done | (ended & this)
         end_state = jnp.where((ended & this)[:, None], state_vector(s.obs), h.end_state)
+        _, teacher = self.teacher_pose(h.rng, s.data, h.stage, keep=h.src)
+        err = jnp.stack([jnp.linalg.norm(h.target[:3, 3] - teacher[:3, 3]),
+                         geometry.rotation_angle(h.target[:3, :3], teacher[:3, :3])])  # fmt: skip
+        begins = arrived & this
+        target_err = jnp.where(begins[:, None], err, h.target_err)
         phase = jnp.where(arrived, SKILL, h.phase)
         phase = jnp.where(ended, jnp.where(stage >= self.n_stages, DONE, CONNECT), phase)
         success = h.success | s.info["success"]
@@ -477,6 +490,8 @@ class HSP:
             phase=phase,
             stage_done=stage_done,
             end_state=end_state,
+            target_err=target_err,
+            reached=h.reached | begins,
             rejections=h.rejections + rejected.astype(jnp.int32),
             need_pose=h.need_pose | (ended & (stage < self.n_stages)),
             success=success,
