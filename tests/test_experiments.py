@@ -11,7 +11,7 @@ import pytest
 
 from rgen_jax import geometry, pipeline
 from rgen_jax.experiments import __main__ as cli
-from rgen_jax.experiments import learned_term, replan, skill_gain
+from rgen_jax.experiments import distill_iterations, learned_term, replan, skill_gain
 
 
 def _history(path, rows):
@@ -129,3 +129,21 @@ def test_replan_and_learned_term_tabulate_the_evaluations_beside_the_paper(tmp_p
                      (("reinforcegen", "reinforcegen_learned_term"), 10, [0],
                       "ablation_learned_term")]  # fmt: skip
     assert (tmp_path / "learned_term.csv").exists() and (tmp_path / "replan.csv").exists()
+
+
+def test_distill_iterations_leaves_a_stage_no_held_out_episode_reached_blank(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps({"task": "threading"}))
+    (tmp_path / "distill").mkdir()
+    none = {"pos_err_m": None, "rot_err_deg": None, "samples": 0}
+    report = {
+        "grasp_needle": {"held_out_samples": 4, "bc": {"pos_err_m": 0.05, "rot_err_deg": 30.0},
+                         "iteration_1": {"pos_err_m": 0.02, "rot_err_deg": 4.0}},
+        "thread": {"held_out_samples": 0, "bc": none, "iteration_1": none},
+        "wall_s": 1.0,
+    }  # fmt: skip
+    (tmp_path / "distill" / "report.json").write_text(json.dumps(report))
+    rows = distill_iterations(tmp_path, log=lambda s: None)
+    assert rows[0]["bc_pos_cm"] == pytest.approx(5.0) and rows[1]["bc_pos_cm"] is None
+    table = (tmp_path / "distill_iterations.md").read_text()
+    assert "| grasp_needle | 5.00 cm, 30.0 deg | 2.00 cm, 4.0 deg | - | 4 |" in table
+    assert "| thread | - | - | - | 0 |" in table

@@ -465,7 +465,12 @@ def test_report_ablations_read_the_smoke_runs_finetuning_and_distillation(smoke_
     with open(run_dir / "distill_iterations.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["stage"] for r in rows] == ["grasp_needle", "thread"]
-    assert all(float(r["bc_pos_cm"]) >= 0 and float(r["iteration_1_pos_cm"]) >= 0 for r in rows)
+    # Every held-out episode starts with the grasp; the thread has errors where one reached it.
+    assert int(rows[0]["held_out_samples"]) > 0
+    for r in rows:
+        has = int(r["held_out_samples"]) > 0
+        assert (r["bc_pos_cm"] != "") == has and (r["iteration_1_pos_cm"] != "") == has, r
+        assert not has or (float(r["bc_pos_cm"]) >= 0 and float(r["iteration_1_pos_cm"]) >= 0)
     assert experiments_cli.main(["skill_gain", "--run", str(run_dir), "--episodes", "3"]) == 2
 
 

@@ -24,7 +24,8 @@ def distill_iterations(run, log=print) -> list[dict]:
         row = {"stage": stage, "held_out_samples": r.get("held_out_samples")}
         for it in ("bc", "iteration_1", "iteration_2"):
             e = r.get(it) or {}
-            row[f"{it}_pos_cm"] = 100 * e["pos_err_m"] if "pos_err_m" in e else None
+            # None where no held-out episode reached the stage (or the iteration did not run).
+            row[f"{it}_pos_cm"] = None if e.get("pos_err_m") is None else 100 * e["pos_err_m"]
             row[f"{it}_rot_deg"] = e.get("rot_err_deg")
         rows.append(row)
     if not rows:

@@ -294,11 +294,11 @@ def step_distill(run: Run, task, devices: int | None = None, log=print) -> None:
             )  # fmt: skip
             row["iteration_2"] = distill.pose_error(final[k], test)
         report[name] = row
-        errs = " -> ".join(
-            f"{key} {row[key]['pos_err_m']:.4f} m, {row[key]['rot_err_deg']:.2f} deg"
-            for key in ("bc", "iteration_1", "iteration_2") if key in row
-        )  # fmt: skip
         if row["held_out_samples"]:
+            errs = " -> ".join(
+                f"{key} {row[key]['pos_err_m']:.4f} m, {row[key]['rot_err_deg']:.2f} deg"
+                for key in ("bc", "iteration_1", "iteration_2") if key in row
+            )  # fmt: skip
             log(f"[distill] {name}: held-out pose error {errs}")
         else:
             log(f"[distill] {name}: no held-out episode reached this stage")
