@@ -5,8 +5,9 @@ Layout (what `lerobot.datasets.LeRobotDataset` reads; v3.0's converter takes it 
   meta/tasks.jsonl          {"task_index", "task"}: the task's instruction
   meta/episodes.jsonl       {"episode_index", "tasks", "length"} per episode
   meta/episodes_stats.jsonl per episode and feature: min, max, mean, std, count
-  data/chunk-XXX/episode_XXXXXX.parquet                 one row per control step
-  videos/chunk-XXX/observation.images.<camera>/episode_XXXXXX.mp4
+  data/chunk-000/episode_000000.parquet                 one row per control step
+  videos/chunk-000/observation.images.<camera>/episode_000000.mp4
+  (episode k in chunk k // 1000, as LeRobot numbers them)
 
 Per step: `action` (7) the OSC_POSE action; `observation.state` (9) eef position, eef quaternion
 (x-y-z-w) and the finger joints, robomimic's proprioception; `observation.environment_state`
