@@ -128,8 +128,16 @@ def _columns(demo: dict, success_signal: str) -> dict[str, np.ndarray]:
     return cols
 
 
-def _table(cols: dict, fps: int, episode: int, start: int) -> pa.Table:
-    n = len(cols["action"])
+def _index_columns(n: int, fps: int, episode: int, start: int) -> dict[str, np.ndarray]:
+    """LeRobot's per-row bookkeeping: time, frame, episode, global index, task."""
+    frame = np.arange(n, dtype=np.int64)
+    return {"timestamp": (frame / fps).astype(np.float32), "frame_index": frame,
+            "episode_index": np.full(n, episode, np.int64), "index": start + frame,
+            "task_index": np.zeros(n, np.int64)}  # fmt: skip
+
+
+def _table(cols: dict) -> pa.Table:
+    """One episode's parquet table: (T, d) columns as fixed-size lists, (T,) as scalars."""
     arrays = {}
     for key, x in cols.items():
         if x.ndim == 2:
@@ -137,12 +145,6 @@ def _table(cols: dict, fps: int, episode: int, start: int) -> pa.Table:
             arrays[key] = pa.FixedSizeListArray.from_arrays(flat, x.shape[1])
         else:
             arrays[key] = pa.array(x)
-    frame = np.arange(n)
-    arrays["timestamp"] = pa.array((frame / fps).astype(np.float32))
-    arrays["frame_index"] = pa.array(frame.astype(np.int64))
-    arrays["episode_index"] = pa.array(np.full(n, episode, np.int64))
-    arrays["index"] = pa.array((start + frame).astype(np.int64))
-    arrays["task_index"] = pa.array(np.zeros(n, np.int64))
     return pa.table(arrays)
 
 
@@ -275,21 +277,17 @@ def _write(tmp, dataset, env_args, task, cameras, to_render, renderer, fps, vide
         chunk = k // CHUNKS_SIZE
         path = tmp / DATA_PATH.format(episode_chunk=chunk, episode_index=k)
         path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(_table(cols, fps, k, start), path)
+        rows = {**cols, **_index_columns(n, fps, k, start)}
+        pq.write_table(_table(rows), path)
         frames = {c: demo["obs"][f"{c}_image"] for c in cameras if c not in to_render}
         if renderer is not None:
             frames.update(renderer(demo["states"]))
-        stats = {key: _stats(x if x.ndim == 2 else x[:, None]) for key, x in cols.items()}
+        stats = {key: _stats(x if x.ndim == 2 else x[:, None]) for key, x in rows.items()}
         for cam in cameras:
             rel = VIDEO_PATH.format(episode_chunk=chunk, video_key=video_key(cam), episode_index=k)
             encode_video(tmp / rel, frames[cam], fps, video)
             stats[video_key(cam)] = _image_stats(frames[cam])
             sizes[cam] = tuple(int(s) for s in frames[cam].shape[1:3])
-        frame = np.arange(n, dtype=np.float64)
-        for key, x in (("timestamp", frame / fps), ("frame_index", frame),
-                       ("episode_index", np.full(n, k)), ("index", start + frame),
-                       ("task_index", np.zeros(n))):  # fmt: skip
-            stats[key] = _stats(x[:, None])
         features = features or _features(cols, obs_names, sizes, fps, video)
         episodes.append({"episode_index": k, "tasks": [task.instruction], "length": n,
                          "source_demo": name})  # fmt: skip
