@@ -87,6 +87,16 @@ def episode_keys(seed: int, start: int, n: int) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(np.arange(start, start + n))
 
 
+def _target_error(reached: np.ndarray, err: np.ndarray) -> dict:
+    """Mean pose target error (m, degrees) over the episodes whose stage began (`reached`, (N,);
+    `err`, (N, 2) position and rotation); None where none did."""
+    if not reached.any():
+        return {"episodes": 0, "pos_m": None, "rot_deg": None}
+    mean = err[reached].mean(axis=0)
+    return {"episodes": int(reached.sum()), "pos_m": float(mean[0]),
+            "rot_deg": float(np.degrees(mean[1]))}  # fmt: skip
+
+
 def make_jobs(variants: list[str], seeds: list[int], episodes: int) -> list[tuple[str, int, int]]:
     """(variant, seed, episode) per environment, variants interleaved within each episode, so a
     batch's first environments hold episode 0 of every variant (the video traces)."""
@@ -157,15 +167,7 @@ def evaluate(
             },
             # Where each stage's skill began: the connect's pose target against the teacher's.
             "pose_target_error": {
-                name: {
-                    "episodes": int(h.reached[:, k].sum()),
-                    "pos_m": float(h.target_err[h.reached[:, k], k, 0].mean())
-                    if h.reached[:, k].any()
-                    else None,
-                    "rot_deg": float(np.degrees(h.target_err[h.reached[:, k], k, 1].mean()))
-                    if h.reached[:, k].any()
-                    else None,
-                }
+                name: _target_error(h.reached[:, k], h.target_err[:, k])
                 for k, name in enumerate(stage_names)
             },
             "mean_steps_success": float(h.steps[ok].mean()) if ok.any() else None,
