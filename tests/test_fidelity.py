@@ -258,30 +258,45 @@ def test_eef_path_matches_c_mujoco_at_robosuites_options():
 @pytest.mark.slow
 def test_a_pushed_box_moves_as_in_c_mujoco():
     """The open gripper pushes the free 4 cm box 10 cm along x: it travels as far as in C MuJoCo
-    at robosuite's options (within 6 mm; MJX's box-box contact turns it more, see README)."""
+    at robosuite's options (median over 8 starts within 6 mm; MJX's box-box contact turns it
+    more, see README). A push is chaotic: starts 1e-6 apart end up to 1 cm apart sideways in
+    either simulator, so single runs compare float rounding; the box's start is shifted by
+    +-0.5 mm instead and the medians compared."""
     jax.config.update("jax_default_matmul_precision", "highest")
     targets = np.array([(-0.075, 0.035, 0.835)] * 20 + [(0.03, 0.035, 0.835)] * 25, np.float32)
     model = box_scene()
     env = Env(model, EnvConfig(cameras=(), init_noise=0.0), objects=("box",))
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     b = int(env.object_bodies[0])
+    adr = int(model.jnt_qposadr[model.body_jntadr[b]])
+    shifts = [(dx, dy) for dx in (-5e-4, 5e-4) for dy in (-5e-4, 0.0, 5e-4)] + [(0, 0), (0, 1e-3)]
+    shifts = np.array(shifts, np.float32)
 
     def body(s, t):
         pos = s.data.site_xpos[env.robot.eef_site]
         a = jnp.concatenate([jnp.clip((t - pos) / 0.05, -1, 1), jnp.zeros(3), jnp.array([-1.0])])
         return env.step(s, a), None
 
-    end = jax.jit(lambda s: jax.lax.scan(body, s, jnp.asarray(targets))[0])(state)
-    moved_mjx = np.asarray(end.data.xpos[b] - state.data.xpos[b])
+    def push(shift):
+        s = env.state_at(state.data.qpos.at[adr : adr + 2].add(shift), state.data.qvel)
+        end = jax.lax.scan(body, s, jnp.asarray(targets))[0]
+        return end.data.xpos[b] - s.data.xpos[b]
+
+    moved_mjx = np.median(np.asarray(jax.jit(jax.vmap(push))(jnp.asarray(shifts))), axis=0)
     ref = ReferenceSim(robosuite_model(model))
-    ref.reset(np.asarray(state.data.qpos))
-    p0 = ref.data.xpos[b].copy()
-    for t in targets:
-        a = np.zeros(7)
-        a[:3] = np.clip((t - ref.eef()[0]) / 0.05, -1, 1)
-        a[6] = -1
-        ref.step(a)
-    moved_c = ref.data.xpos[b] - p0
+    moved_c = []
+    for shift in shifts:
+        qpos = np.asarray(state.data.qpos).copy()
+        qpos[adr : adr + 2] += shift
+        ref.reset(qpos)
+        p0 = ref.data.xpos[b].copy()
+        for t in targets:
+            a = np.zeros(7)
+            a[:3] = np.clip((t - ref.eef()[0]) / 0.05, -1, 1)
+            a[6] = -1
+            ref.step(a)
+        moved_c.append(ref.data.xpos[b] - p0)
+    moved_c = np.median(moved_c, axis=0)
     assert moved_c[0] > 0.04  # the push happened
     np.testing.assert_allclose(moved_mjx, moved_c, atol=6e-3)
     assert abs(moved_mjx[2]) < 2e-3  # not thrown

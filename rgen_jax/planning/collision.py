@@ -20,6 +20,7 @@ from mujoco import mjx
 
 from rgen_jax.planning import kinematics
 from rgen_jax.sim import controller as ctl
+from rgen_jax.sim import kinematics as scene_kinematics
 
 _BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
 _SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
@@ -166,7 +167,7 @@ class CollisionChecker:
 
     def kinematics(self, q: jax.Array, qpos: jax.Array) -> mjx.Data:
         d = self._data0.replace(qpos=qpos.at[self.robot.arm_qpos].set(q))
-        return mjx.kinematics(self.mjx_model, d)
+        return scene_kinematics.kinematics(self.mjx_model, d)
 
     def scene(self, qpos: jax.Array, attached: jax.Array | int = -1) -> Scene:
         """The obstacles of `qpos` and the carried object, computed once per planning query.

@@ -20,6 +20,7 @@ from mujoco import mjx
 
 from rgen_jax import geometry
 from rgen_jax.sim import controller as ctl
+from rgen_jax.sim import kinematics as kin
 from rgen_jax.sim import render as render_lib
 
 OSC = "osc"
@@ -207,7 +208,7 @@ class Env:
         m = self.mjx_model
         if self._has_sensors:
             return mjx.forward(m, data)
-        data = mjx.camlight(m, mjx.com_pos(m, mjx.kinematics(m, data)))
+        data = mjx.camlight(m, mjx.com_pos(m, kin.kinematics(m, data)))
         return mjx.collision(m, data)
 
     def state_at(
@@ -229,7 +230,7 @@ class Env:
         For rendering stored states (`obs` images of a dataset, rollout videos).
         """
         d = self._data0.replace(qpos=qpos)
-        d = mjx.kinematics(self.mjx_model, d)
+        d = kin.kinematics(self.mjx_model, d)
         d = mjx.com_pos(self.mjx_model, d)
         return mjx.camlight(self.mjx_model, d)
 
@@ -301,7 +302,7 @@ class Env:
 
         def substep(carry, _):
             d, c = carry
-            d = mjx.fwd_position(m, d)
+            d = kin.fwd_position(m, d)
             if self._has_sensors:
                 d = mjx.sensor_pos(m, d)
             d = mjx.fwd_velocity(m, d)
@@ -325,7 +326,7 @@ class Env:
 
         (data, cs), ys = jax.lax.scan(substep, (data, cs), None, length=self.config.n_substeps)
         # Refresh positions so observations, cameras and the next goal see the current qpos.
-        data = mjx.kinematics(m, data)
+        data = kin.kinematics(m, data)
         data = mjx.com_pos(m, data)
         data = mjx.camlight(m, data)
         return (data, cs) if probe is None else (data, cs, ys)
