@@ -1,7 +1,8 @@
 """Where a task scene's physics substep spends its time, component by component, on one device.
 
 Times `jit(vmap(f))` over a batch of D2-reset states (after a few random control steps) for the
-stages of one MJX substep: kinematics + inertia factorisation, collision (narrow phase and contact
+stages of one MJX substep: kinematics + inertia factorisation, forward kinematics alone (MJX's and
+`rgen_jax.sim.kinematics`, which every step runs), collision (narrow phase and contact
 selection), constraint assembly (`make_constraint`), the constraint solver, and the whole
 `mjx.step`, plus one control step of the environment (25 substeps + controller). Each component
 is compiled on its own, so the parts need not add up to the whole (XLA fuses across them).
@@ -28,6 +29,7 @@ from sim_throughput import _cone_name, _emit, _scene_record, apply_numerics, par
 
 import tasks  # noqa: E402
 from rgen_jax.sim import EnvConfig, VmapEnv  # noqa: E402
+from rgen_jax.sim import kinematics as scene_kinematics  # noqa: E402
 
 
 def _time(fn, arg, calls: int) -> float:
@@ -84,6 +86,9 @@ def profile(task_name, batch, calls, cone, iterations, solver_name, numerics, lo
         "kinematics_inertia": lambda d: smooth.factor_m(
             m, smooth.crb(m, smooth.com_pos(m, smooth.kinematics(m, d)))
         ),
+        # MJX's tree walk against the vectorised pass every step runs (rgen_jax.sim.kinematics).
+        "kinematics_mjx": lambda d: smooth.kinematics(m, d),
+        "kinematics_ours": lambda d: scene_kinematics.kinematics(m, d),
         "collision": lambda d: collision_driver.collision(m, d),
         "make_constraint": lambda d: constraint.make_constraint(m, d),
         "solver": lambda d: solver.solve(m, d),
