@@ -150,7 +150,7 @@ class PipelineConfig:
 PRESETS = {
     "paper": {},
     # Tiny sizes for a 2-core CPU (state observations, D0 resets). By default the smoke preset
-    # runs the behaviour-cloning chain (`PRESET_STEPS`; cold, the compiles are most of its 19
+    # runs the behaviour-cloning chain (`PRESET_STEPS`; cold, the compiles are most of its 6
     # minutes) and evaluates HSP-Priv and HSP; `--steps all` adds the fine-tuning steps at the
     # sizes below (residual RL compiles programs of its own).
     "smoke": dict(

@@ -3,19 +3,20 @@
 `mjx.kinematics` walks the body tree level by level and, within a level, vmaps MuJoCo's per-body
 recursion over each group of bodies with the same joint types. For the task scenes (about 20
 bodies, 12 levels deep) that is about 8,400 jaxpr equations, a quarter of a control step's
-program, and a step holds it twice (in `fwd_position` and in the refresh after the substeps), so
-it is a large share of what every rollout program costs to trace and to compile.
+program, and an episode program holds it three times (the reset, `fwd_position` in the substep,
+the refresh after the substeps): a large share of what every rollout costs to trace and compile.
 
-`kinematics` computes the same outputs from one vectorised pass over the bodies:
+`kinematics` computes the same outputs in about 2,400 equations:
   1. every body's local transform, its offset from the parent followed by its joint (a hinge
      turns about its anchor, a slide moves along its axis, a free or ball joint sets the pose
-     or the rotation from qpos; a mocap body takes its mocap pose);
-  2. the world poses, composed down the tree: one gather and one product over all bodies per
-     level of the tree;
+     or the rotation from qpos; a mocap body takes its mocap pose), vectorised per joint type;
+  2. the world poses, composed down the tree: per level, one gather of the parents' poses and
+     one product for that level's bodies;
   3. the joint anchors and axes from each joint's frame before it moves (MuJoCo's convention),
      then the inertial, geom and site frames.
-The values are MuJoCo's to float32 rounding (tests/test_kinematics.py checks them against
-`mjx.kinematics` and C MuJoCo on every scene). A model with a body of more than one joint gets
+The values are C MuJoCo's to float32 rounding (tests/test_kinematics.py: the box and Coffee
+scenes and a model with every joint type and a mocap body). Unlike `mjx.kinematics`, a mocap
+body's children move with it, as in C MuJoCo. A model with a body of more than one joint gets
 `mjx.kinematics`. `fwd_position` is `mjx.fwd_position` with this kinematics.
 """
 
