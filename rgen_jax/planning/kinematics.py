@@ -1,13 +1,14 @@
 """Forward kinematics of the robot's bodies alone, for the planner's inner loops.
 
-`mjx.kinematics` places every body, geom and site of a scene: the objects' free joints, a coffee
-machine's hinges, a drawer. The planner's inner loops need only the robot: the collision checker
-puts its covering spheres on the robot's bodies, and the IK needs grip_site and its Jacobian, at
-every checked configuration (tens per RRT iteration) and every solver iteration. `ArmKinematics`
-repeats MuJoCo's forward kinematics (`mj_kinematics`: body offset, then each joint of the body,
-hinge about its anchor or slide along its axis, relative to `qpos0`) for the robot's subtree of a
-fixed base, unrolled over its dozen bodies: a far smaller program than the whole scene's
-kinematics, to compile and to run. `tests/test_planning_kinematics.py` checks it against C MuJoCo.
+The scene's kinematics (`rgen_jax.sim.kinematics`) places every body, geom and site: the objects'
+free joints, a coffee machine's hinges, a drawer. The planner's inner loops need only the robot:
+the collision checker puts its covering spheres on the robot's bodies, and the IK needs grip_site
+and its Jacobian, at every checked configuration (tens per RRT iteration) and every solver
+iteration. `ArmKinematics` repeats MuJoCo's forward kinematics (`mj_kinematics`: body offset,
+then each joint of the body, hinge about its anchor or slide along its axis, relative to `qpos0`)
+for the robot's subtree of a fixed base, unrolled over its dozen bodies: a far smaller program
+than the whole scene's kinematics, to compile and to run. `tests/test_planning_kinematics.py`
+checks it against C MuJoCo.
 """
 
 import jax
