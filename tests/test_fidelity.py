@@ -259,9 +259,9 @@ def test_eef_path_matches_c_mujoco_at_robosuites_options():
 def test_a_pushed_box_moves_as_in_c_mujoco():
     """The open gripper pushes the free 4 cm box 10 cm along x: it travels as far as in C MuJoCo
     at robosuite's options (median over 8 starts within 6 mm; MJX's box-box contact turns it
-    more, see README). A push is chaotic: starts 1e-6 apart end up to 1 cm apart sideways in
-    either simulator, so single runs compare float rounding; the box's start is shifted by
-    +-0.5 mm instead and the medians compared."""
+    more, see README). A push is chaotic: in MJX, arm starts 1e-6 rad apart end 1 cm apart
+    sideways, and C MuJoCo's sideways travel spreads 2.7-8.3 mm over box starts 0.5 mm apart, so
+    one run compares float rounding; the medians over 8 starts shifted by +-0.5 mm are compared."""
     jax.config.update("jax_default_matmul_precision", "highest")
     targets = np.array([(-0.075, 0.035, 0.835)] * 20 + [(0.03, 0.035, 0.835)] * 25, np.float32)
     model = box_scene()
