@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 import tasks
 from rgen_jax import geometry
@@ -360,3 +361,25 @@ def test_tolerant_grasp_on_constructed_contacts():
     assert not tolerant([(1, 10), (3, 10)]) and not tolerant([(1, 10)])
     assert not tolerant([(3, 10), (4, 11)])
     assert not bool(contacts.grasped(_contacts([(3, 10), (2, 10)]), pad1, pad2, obj))
+
+
+def test_the_reference_controller_reads_what_a_full_conversion_gives():
+    """`ReferenceSim` hands the controller a converted template with the fields it reads
+    refreshed (a full `mjx.put_data` per substep is most of a reference step): the goal and
+    torques at a moving, contact-rich state equal those of a full conversion."""
+    model = box_scene()
+    sim = ReferenceSim(robosuite_model(model))
+    qpos = model.qpos0.copy()
+    sim.reset(qpos)
+    a = np.array([0.4, -0.3, -0.8, 0.2, 0.1, -0.2, 1.0])
+    for _ in range(6):
+        sim.step(a)
+    fast = sim._mjx_data()
+    full = mjx.put_data(sim._kin_model, sim._kin_data, impl="jax")
+    goal_fast = sim._goal(fast, sim.cs, jnp.asarray(a[:6], jnp.float32))
+    goal_full = sim._goal(full, sim.cs, jnp.asarray(a[:6], jnp.float32))
+    for x, y in zip(jax.tree.leaves(goal_fast), jax.tree.leaves(goal_full), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for x, y in zip(sim._torques(fast, goal_fast), sim._torques(full, goal_full), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert np.abs(np.asarray(sim._torques(fast, goal_fast)[0])).max() > 0.1  # a real torque

@@ -69,13 +69,28 @@ class ReferenceSim:
         self._torques = jax.jit(torques)
         self._goal = jax.jit(lambda d, cs, a: ctl.set_osc_goal(cfg, idx, d, cs, a))
         self._ramp = jax.jit(lambda cs, g: ctl.ramp_gripper(cfg, cs, g))
+        self._template = None
         self.cs = None
 
     def _mjx_data(self) -> mjx.Data:
-        kd = self._kin_data
+        """The current state as the controller reads it, from a constraint-free forward pass."""
+        kd, km = self._kin_data, self._kin_model
         kd.qpos[:], kd.qvel[:] = self.data.qpos, self.data.qvel
-        mujoco.mj_forward(self._kin_model, kd)
-        return mjx.put_data(self._kin_model, kd, impl="jax")
+        mujoco.mj_forward(km, kd)
+        if self._template is None or mjx.is_sparse(self._mx):
+            self._template = mjx.put_data(km, kd, impl="jax")
+            return self._template
+        # A whole `put_data` per substep is most of a reference step's time: the fields the
+        # controller reads (`rgen_jax.sim.controller`) go into the first conversion instead.
+        mass = np.zeros((km.nv, km.nv))
+        mujoco.mju_sym2dense(mass, kd.M, km.M_rownnz, km.M_rowadr, km.M_colind)
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        d = self._template.replace(
+            qpos=f32(kd.qpos), qvel=f32(kd.qvel), site_xpos=f32(kd.site_xpos),
+            site_xmat=f32(kd.site_xmat).reshape(-1, 3, 3), qfrc_bias=f32(kd.qfrc_bias),
+            cdof=f32(kd.cdof), subtree_com=f32(kd.subtree_com),
+        )  # fmt: skip
+        return d.tree_replace({"_impl.M": f32(mass)})
 
     def reset(self, qpos: np.ndarray) -> None:
         """Start at `qpos` at rest; the controller's goals at the current pose."""
