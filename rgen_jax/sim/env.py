@@ -208,8 +208,7 @@ class Env:
         m = self.mjx_model
         if self._has_sensors:
             return mjx.forward(m, data)
-        data = mjx.camlight(m, mjx.com_pos(m, kin.kinematics(m, data)))
-        return mjx.collision(m, data)
+        return mjx.collision(m, self._place(data))
 
     def state_at(
         self, qpos: jax.Array, qvel: jax.Array, q_init: jax.Array | None = None,
@@ -229,10 +228,12 @@ class Env:
 
         For rendering stored states (`obs` images of a dataset, rollout videos).
         """
-        d = self._data0.replace(qpos=qpos)
-        d = kin.kinematics(self.mjx_model, d)
-        d = mjx.com_pos(self.mjx_model, d)
-        return mjx.camlight(self.mjx_model, d)
+        return self._place(self._data0.replace(qpos=qpos))
+
+    def _place(self, d: mjx.Data) -> mjx.Data:
+        """Body, geom, site and camera poses (and centres of mass) of `d.qpos`."""
+        m = self.mjx_model
+        return mjx.camlight(m, mjx.com_pos(m, kin.kinematics(m, d)))
 
     # -- Step -------------------------------------------------------------------------------
 
@@ -326,9 +327,7 @@ class Env:
 
         (data, cs), ys = jax.lax.scan(substep, (data, cs), None, length=self.config.n_substeps)
         # Refresh positions so observations, cameras and the next goal see the current qpos.
-        data = kin.kinematics(m, data)
-        data = mjx.com_pos(m, data)
-        data = mjx.camlight(m, data)
+        data = self._place(data)
         return (data, cs) if probe is None else (data, cs, ys)
 
     # -- Observation ------------------------------------------------------------------------

@@ -69,6 +69,13 @@ def _local_to_global(pos, quat, local_pos, local_quat):
     return pos + _rotate(quat, local_pos), _quat_to_mat(geometry.quat_mul(quat, local_quat))
 
 
+def _turn(lpos, lquat, b, rot, anchor):
+    """Bodies `b`'s local frames turned by `rot` about their joints' `anchor`s: the origin moves
+    by anchor - R anchor (in the body frame)."""
+    lpos = lpos.at[b].add(_rotate(lquat[b], anchor - _rotate(rot, anchor)))
+    return lpos, lquat.at[b].set(geometry.quat_mul(lquat[b], rot))
+
+
 def kinematics(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """`mjx.kinematics`: body, joint, geom and site frames from `d.qpos` (and the mocap poses);
     free and ball joint quaternions in qpos normalised."""
@@ -95,10 +102,7 @@ def kinematics(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         angle = qpos[qposadr[j]] - m.qpos0[qposadr[j]]
         axis, anchor = m.jnt_axis[j], m.jnt_pos[j]
         rot = jnp.concatenate([jnp.cos(angle / 2)[:, None], axis * jnp.sin(angle / 2)[:, None]], -1)
-        # A turn about the anchor: the body origin moves by anchor - R anchor.
-        shift = anchor - _rotate(rot, anchor)
-        lpos = lpos.at[b].add(_rotate(lquat[b], shift))
-        lquat = lquat.at[b].set(geometry.quat_mul(lquat[b], rot))
+        lpos, lquat = _turn(lpos, lquat, b, rot, anchor)
     if jnt_of[_SLIDE].size:
         j, b = jnt_of[_SLIDE], body_of[_SLIDE]
         dist = qpos[qposadr[j]] - m.qpos0[qposadr[j]]
@@ -108,10 +112,7 @@ def kinematics(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         adr = qposadr[j][:, None] + np.arange(4)
         rot = _normalize(qpos[adr])
         qpos = qpos.at[adr].set(rot)
-        anchor = m.jnt_pos[j]
-        shift = anchor - _rotate(rot, anchor)
-        lpos = lpos.at[b].add(_rotate(lquat[b], shift))
-        lquat = lquat.at[b].set(geometry.quat_mul(lquat[b], rot))
+        lpos, lquat = _turn(lpos, lquat, b, rot, m.jnt_pos[j])
     if jnt_of[_FREE].size:
         # A free joint's body hangs from the world (MuJoCo requires it): qpos is its world pose.
         j, b = jnt_of[_FREE], body_of[_FREE]
