@@ -2,7 +2,7 @@
 
   python bench/demo_success.py --task threading --variant D0 D2 --episodes 512 --out r.jsonl
 
-Runs `--episodes` episodes of the demonstrator as one jitted `vmap(scan)` (no cameras), and
+Runs `--episodes` episodes of the demonstrator as one jitted `batched_scan` (no cameras), and
 reports per variant: task success, each stage's termination signal, the phase each failed
 episode ended in (the failure modes), unstable episodes, wall time and compile time. Physics
 settings can be overridden to measure their effect on the rates.
@@ -20,40 +20,42 @@ from _lock import timed_section
 from sim_throughput import apply_numerics, parse_numerics
 
 import tasks
+from rgen_jax.sim.wrappers import batched_scan
 
 
 def make_eval(task, env):
     init_script, script_step = task.demonstrator()
     stages = task.stages()
 
-    def episode(rng):
+    def start(rng):
         rng_env, rng_script = jax.random.split(rng)
-        state, script = env.reset(rng_env), init_script(rng_script)
-
-        def body(carry, _):
-            state, script, hit = carry
-            action, script = script_step(env, script, state)
-            state = env.step(state, action)
-            d = state.data
-            signals = jnp.stack(
-                [s.termination(d) if s.termination is not None else task.success(d) for s in stages]
-            )
-            hit = {
-                "success": hit["success"] | state.info["success"],
-                "stages": hit["stages"] | signals,
-                "unstable": hit["unstable"] | state.info["unstable"],
-            }
-            return (state, script, hit), None
-
-        hit0 = {
+        hit = {
             "success": jnp.zeros((), bool),
             "stages": jnp.zeros((len(stages),), bool),
             "unstable": jnp.zeros((), bool),
         }
-        (_, script, hit), _ = jax.lax.scan(body, (state, script, hit0), None, length=task.horizon)
+        return env.reset(rng_env), init_script(rng_script), hit
+
+    def body(carry, _):
+        state, script, hit = carry
+        action, script = script_step(env, script, state)
+        state = env.step(state, action)
+        d = state.data
+        signals = jnp.stack(
+            [s.termination(d) if s.termination is not None else task.success(d) for s in stages]
+        )
+        hit = {
+            "success": hit["success"] | state.info["success"],
+            "stages": hit["stages"] | signals,
+            "unstable": hit["unstable"] | state.info["unstable"],
+        }
+        return (state, script, hit), None
+
+    def episodes(keys):
+        (_, script, hit), _ = batched_scan(body, jax.vmap(start)(keys), length=task.horizon)
         return hit, script.phase
 
-    return jax.jit(jax.vmap(episode))
+    return jax.jit(episodes)
 
 
 def run(task_name, variant, episodes, seed, env_overrides, scene=None, lock=None, numerics=None):

@@ -14,6 +14,7 @@ import pytest  # noqa: E402
 
 from rgen_jax.demos import collect  # noqa: E402
 from rgen_jax.sim import Env, EnvConfig  # noqa: E402
+from rgen_jax.sim.wrappers import batched_scan  # noqa: E402
 from tasks.common import box_scene  # noqa: E402
 
 _CACHE = pathlib.Path(
@@ -66,25 +67,26 @@ def jit_reset(env):
 
 def scripted_signals(task, signals, keys, length=None):
     """Run the task's scripted demonstrator from resets for `keys` (B, 2) over `length` steps
-    (default: its horizon), as one `jit(vmap(scan))`; returns `signals(task, state)` per step
-    (B, T, ...) and the unstable flags (B, T). The task's env_config should have no cameras and
-    terminate_on_success off."""
+    (default: its horizon), as one jitted `batched_scan`; returns `signals(task, state)` per
+    step (B, T, ...) and the unstable flags (B, T). The task's env_config should have no cameras
+    and terminate_on_success off."""
     env = task.make_env()
     init_script, script_step = task.demonstrator()
 
-    def episode(rng):
+    def start(rng):
         rng_env, rng_script = jax.random.split(rng)
-        state, script = env.reset(rng_env), init_script(rng_script)
+        return env.reset(rng_env), init_script(rng_script)
 
-        def body(carry, _):
-            state, script = carry
-            action, script = script_step(env, script, state)
-            state = env.step(state, action)
-            return (state, script), (signals(task, state), state.info["unstable"])
+    def body(carry, _):
+        state, script = carry
+        action, script = script_step(env, script, state)
+        state = env.step(state, action)
+        return (state, script), (signals(task, state), state.info["unstable"])
 
-        return jax.lax.scan(body, (state, script), None, length=length or task.horizon)[1]
+    def episodes(keys):
+        return batched_scan(body, jax.vmap(start)(keys), length=length or task.horizon)[1]
 
-    return jax.device_get(jax.jit(jax.vmap(episode))(keys))
+    return jax.device_get(jax.jit(episodes)(keys))
 
 
 # Files run longest first: `--dist loadfile` hands files to the two workers in collection order

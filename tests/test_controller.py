@@ -7,6 +7,7 @@ import pytest
 
 from rgen_jax import geometry
 from rgen_jax.sim import controller as ctl
+from rgen_jax.sim import wrappers
 
 # Start postures: offsets (rad) added to robosuite's init_qpos.
 _STARTS = np.array(
@@ -46,24 +47,24 @@ def test_osc_reaches_commanded_delta_poses(env):
     """Delta poses are reached within 5 mm and 3 degrees within 15 control steps."""
     cfg = env.config.controller
 
-    @jax.jit
-    @jax.vmap
-    def track(rng, offset, dpos, drot):
+    def start(rng, offset, dpos, drot):
         state = _start_state(env, rng, offset)
         pos0, rot0 = _eef(env, state)
-        target_pos = pos0 + dpos
-        target_rot = geometry.axis_angle_to_mat(drot) @ rot0
+        return state, pos0 + dpos, geometry.axis_angle_to_mat(drot) @ rot0
 
-        def body(state, _):
-            pos, rot = _eef(env, state)
-            arm = ctl.target_pose_to_action(cfg, pos, rot, target_pos, target_rot)
-            state = env.step(state, jnp.concatenate([arm, jnp.array([-1.0])]))
-            pos, rot = _eef(env, state)
-            err = (jnp.linalg.norm(pos - target_pos), geometry.rotation_angle(rot, target_rot))
-            return state, err
+    def body(carry, _):
+        state, target_pos, target_rot = carry
+        pos, rot = _eef(env, state)
+        arm = ctl.target_pose_to_action(cfg, pos, rot, target_pos, target_rot)
+        state = env.step(state, jnp.concatenate([arm, jnp.array([-1.0])]))
+        pos, rot = _eef(env, state)
+        err = (jnp.linalg.norm(pos - target_pos), geometry.rotation_angle(rot, target_rot))
+        return (state, target_pos, target_rot), err
 
-        state, (pos_err, rot_err) = jax.lax.scan(body, state, None, length=15)
-        return pos_err, rot_err
+    @jax.jit
+    def track(rngs, offsets, dpos, drot):
+        carry = jax.vmap(start)(rngs, offsets, dpos, drot)
+        return wrappers.batched_scan(body, carry, length=15)[1]
 
     rngs = jax.random.split(jax.random.PRNGKey(0), len(_STARTS))
     pos_err, rot_err = jax.device_get(

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from rgen_jax.sim import AutoResetEnv, Env, EnvConfig, VmapEnv
+from rgen_jax.sim import AutoResetEnv, Env, EnvConfig, VmapEnv, wrappers
 from tasks.common import ASSETS
 
 _B = 4
@@ -134,3 +134,41 @@ def test_bad_input_gives_clear_errors(box_model, env):
         jax.eval_shape(lambda s, a: env.step(s, a, mode="torque"), state, jnp.zeros(7))
     with pytest.raises(ValueError, match="batch_size"):
         VmapEnv(env, 0)
+
+
+def test_batched_scan_equals_vmap_of_the_scan():
+    """`batched_scan` (a scan of the vmapped step) against `jax.vmap` of the per-environment
+    scan: carries that start unbatched in the per-environment form, a nested scan and a while
+    loop with a per-environment trip count, shared and per-environment step inputs."""
+
+    def step(carry, x):
+        count, total, key = carry
+        shared, own = x
+        key, sub = jax.random.split(key)
+        inner = jax.lax.scan(lambda c, y: (c * 0.5 + y, c), total, jnp.arange(3.0))[0]
+        trips = jax.lax.while_loop(lambda n: n * n < total + 1.0, lambda n: n + 1.0, 0.0)
+        total = inner + shared * own + jax.random.uniform(sub) + trips
+        return (count + 1, total, key), (total, trips)
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    shared = jnp.arange(5.0)
+    own = jax.random.normal(jax.random.PRNGKey(1), (3, 5))
+
+    def one(key, own_i):
+        return jax.lax.scan(step, (0, jnp.asarray(1.0), key), (shared, own_i))
+
+    want = jax.jit(jax.vmap(one))(keys, own)
+    carry = (jnp.zeros(3, jnp.int32), jnp.ones(3), keys)
+    xs = (jnp.broadcast_to(shared, (3, 5)), own)
+    got = jax.jit(lambda c, xs: wrappers.batched_scan(step, c, xs, xs_batched=True))(carry, xs)
+    for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
+        assert a.shape == b.shape, (a.shape, b.shape)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+    # Shared inputs (T, ...) and a length with no inputs.
+    got = wrappers.batched_scan(lambda c, s: step(c, (s, 1.0)), carry, shared)[1]
+    want = jax.vmap(lambda k: jax.lax.scan(lambda c, s: step(c, (s, 1.0)), (0, 1.0, k), shared))(
+        keys
+    )[1]
+    np.testing.assert_allclose(np.asarray(got[0]), np.asarray(want[0]), rtol=1e-6)
+    count = wrappers.batched_scan(lambda c, _: ((c[0] + 1,), None), (jnp.zeros(3),), length=4)
+    np.testing.assert_array_equal(np.asarray(count[0][0]), [4.0, 4.0, 4.0])

@@ -40,7 +40,7 @@ def _stage_hits(task, records, success) -> np.ndarray:
 
 
 def make_batch_fn(task, sources, mode: str, config, mesh=None):
-    """jit(vmap) of one attempt: `keys (B, 2) -> (records, success, unstable, extra)`, the batch
+    """jit of a batch of attempts: `keys (B, 2) -> (records, success, unstable, extra)`, the batch
     split over `mesh` (`parallel.make_mesh`; None: one device)."""
     env = task.make_env()
     if mode == "mimicgen":
@@ -54,11 +54,11 @@ def make_batch_fn(task, sources, mode: str, config, mesh=None):
         return run
     gen = skill.SkillGen(task, env, sources, config)
 
-    def one(key):
-        records, success, unstable, phase, stage, plan = gen.episode(key)
+    def run(keys):
+        records, success, unstable, phase, stage, plan = gen.episodes(keys)
         return records, success, unstable, {"phase": phase, "stage": stage, **plan}
 
-    return parallel.data_parallel(jax.vmap(one), mesh)
+    return parallel.data_parallel(run, mesh)
 
 
 def generate(

@@ -29,6 +29,7 @@ from rgen_jax.demos import source as src_lib
 from rgen_jax.planning import planner as planner_lib
 from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.env import MIXED, mixed_action
+from rgen_jax.sim.wrappers import batched_scan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,19 +111,22 @@ class SkillGen:
         }
         return seg, s, T_init, plan.targets, plan.ok, diag
 
-    def episode(self, rng: jax.Array):
-        """One episode, the stages as one `lax.scan` (so its body compiles once).
+    def episodes(self, keys: jax.Array):
+        """A batch of episodes from resets for `keys` (B, 2), the stages as one scan
+        (`batched_scan`, so its body compiles once).
 
-        Returns records (T, ...), success (T,), unstable (T,), phase (T,) (0 connect, 1 skill,
-        2 holding after the skill segment ran out), stage (T,), and per stage (K,) `plan`:
-        init_pose (K, 4, 4), plan_ok (IK, RRT and time budget all fine), ik_ok, rrt_ok,
-        steps_needed, start_free, goal_free, ends_ok, retreated;
-        T = K * (planner.steps + longest skill segment).
+        Returns, each with a leading batch axis (B, ...): records (T, ...), success (T,),
+        unstable (T,), phase (T,) (0 connect, 1 skill, 2 holding after the skill segment ran
+        out), stage (T,), and per stage (K,) `plan`: init_pose (K, 4, 4), plan_ok (IK, RRT and
+        time budget all fine), ik_ok, rrt_ok, steps_needed, start_free, goal_free, ends_ok,
+        retreated; T = K * (planner.steps + longest skill segment).
         """
         cfg, env, src, robot = self.config, self.env, self.sources, self.env.robot
         site = robot.eef_site
-        rng, rng_env = jax.random.split(rng)
-        state = env.reset(rng_env)
+
+        def start(rng):
+            rng, rng_env = jax.random.split(rng)
+            return env.reset(rng_env), jnp.asarray(-1.0), rng, jnp.asarray(-1, jnp.int32)
 
         def osc_towards(state, pos, rot):
             d = state.data
@@ -173,13 +177,12 @@ class SkillGen:
             return (state, grip, rng, s), (out, T_init, plan_ok, diag)
 
         k_all = jnp.arange(len(self.stages))
-        _, (out, init_pose, plan_ok, diag) = jax.lax.scan(
-            stage_body, (state, jnp.asarray(-1.0), rng, jnp.asarray(-1, jnp.int32)), k_all
-        )
+        _, (out, init_pose, plan_ok, diag) = batched_scan(stage_body, jax.vmap(start)(keys), k_all)
+        # (B, K, steps per stage, ...) -> (B, T, ...)
         records, success, unstable, phase = jax.tree.map(
-            lambda x: x.reshape((-1,) + x.shape[2:]), out
+            lambda x: x.reshape(x.shape[:1] + (-1,) + x.shape[3:]), out
         )
         per_stage = self.connect_steps + self.skill_steps
-        stage = jnp.repeat(k_all, per_stage)
+        stage = jnp.broadcast_to(jnp.repeat(k_all, per_stage), success.shape)
         plan = {"init_pose": init_pose, "plan_ok": plan_ok, **diag}
         return records, success, unstable, phase, stage, plan

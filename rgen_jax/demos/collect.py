@@ -15,10 +15,12 @@ import numpy as np
 
 from rgen_jax import parallel
 from rgen_jax.demos import hdf5
+from rgen_jax.sim.wrappers import batched_scan
 
 
 def make_episode_fn(task, env, policy=None, mesh=None):
-    """jit(vmap) of one episode: per-step records of everything a dataset stores.
+    """jit of a batch of episodes (`batched_scan`): per-step records of everything a dataset
+    stores.
 
     Args:
       policy: `(init(rng, state) -> carry, step(carry, state) -> (action, carry))`; by default
@@ -36,24 +38,23 @@ def make_episode_fn(task, env, policy=None, mesh=None):
         )
     policy_init, policy_step = policy
 
-    def episode(rng):
+    def start(rng):
         rng_env, rng_script = jax.random.split(rng)
         state = env.reset(rng_env)
-        script = policy_init(rng_script, state)
+        return state, policy_init(rng_script, state)
 
-        def body(carry, _):
-            state, script = carry
-            action, script = policy_step(script, state)
-            record = hdf5.record_step(task, env, state, action)
-            state = env.step(state, action)
-            return (state, script), (record, state.info["success"], state.info["unstable"])
+    def body(carry, _):
+        state, script = carry
+        action, script = policy_step(script, state)
+        record = hdf5.record_step(task, env, state, action)
+        state = env.step(state, action)
+        return (state, script), (record, state.info["success"], state.info["unstable"])
 
-        _, (records, success, unstable) = jax.lax.scan(
-            body, (state, script), None, length=task.horizon
-        )
-        return records, success, unstable
+    def episodes(keys):
+        _, out = batched_scan(body, jax.vmap(start)(keys), length=task.horizon)
+        return out
 
-    return parallel.data_parallel(jax.vmap(episode), mesh)
+    return parallel.data_parallel(episodes, mesh)
 
 
 def collect(task, num: int, batch: int, seed: int, max_attempts: int, log=print):

@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from rgen_jax.demos import hdf5
+from rgen_jax.sim.wrappers import batched_scan
 
 DatasetError = hdf5.DatasetError
 _SIZES = {"free": (7, 6), "ball": (4, 3), "slide": (1, 1), "hinge": (1, 1)}
@@ -219,35 +220,39 @@ def _flat(tree, prefix=""):
 
 
 def make_replay_fn(task, env):
-    """jit(vmap) over demos of one scan over steps: `(states (B, T, nq+nv), actions (B, T, 7),
-    open_loop (B,)) -> (records of the set states, success after each step, object positions
-    after each step (B, T, n_obj, 3), unstable)`. A row with `open_loop` steps from its own
-    previous state (from the first recorded state on); otherwise from each recorded state."""
+    """jit over demos of one scan over steps (`batched_scan`): `(states (B, T, nq+nv),
+    actions (B, T, 7), open_loop (B,)) -> (records of the set states, success after each step,
+    object positions after each step (B, T, n_obj, 3), unstable)`. A row with `open_loop`
+    steps from its own previous state (from the first recorded state on); otherwise from each
+    recorded state."""
     nq = env.mj_model.nq
 
-    def episode(states, actions, open_loop):
+    def set_state(s, q_init):
+        return env.state_at(s[:nq], s[nq:], q_init=q_init)
+
+    def body(carry, x):
+        state, q_init, open_loop = carry
+        s, a = x
+        recorded = set_state(s, q_init)
+        record = hdf5.record_step(task, env, recorded, a)
+        # A state resets the simulator, not what the actions so far left in the controller
+        # (the gripper's ramp) and the solver's warm start: both carry over.
+        data = recorded.data.replace(qacc_warmstart=state.data.qacc_warmstart)
+        teacher = recorded.replace(data=data, ctrl=state.ctrl)
+        start = jax.tree.map(lambda c, r: jnp.where(open_loop, c, r), state, teacher)
+        nxt = env.step(start, a)
+        obj = env.object_poses(nxt.data)[0]
+        return (nxt, q_init, open_loop), (record, nxt.info["success"], obj, nxt.info["unstable"])
+
+    def first(states, open_loop):
         q_init = states[0, :nq][env.robot.arm_qpos]
+        return set_state(states[0], q_init), q_init, open_loop
 
-        def set_state(s):
-            return env.state_at(s[:nq], s[nq:], q_init=q_init)
+    def episodes(states, actions, open_loop):
+        carry = jax.vmap(first)(states, open_loop)
+        return batched_scan(body, carry, (states, actions), xs_batched=True)[1]
 
-        def body(carry, x):
-            s, a = x
-            recorded = set_state(s)
-            record = hdf5.record_step(task, env, recorded, a)
-            # A state resets the simulator, not what the actions so far left in the controller
-            # (the gripper's ramp) and the solver's warm start: both carry over.
-            data = recorded.data.replace(qacc_warmstart=carry.data.qacc_warmstart)
-            teacher = recorded.replace(data=data, ctrl=carry.ctrl)
-            start = jax.tree.map(lambda c, r: jnp.where(open_loop, c, r), carry, teacher)
-            nxt = env.step(start, a)
-            obj = env.object_poses(nxt.data)[0]
-            return nxt, (record, nxt.info["success"], obj, nxt.info["unstable"])
-
-        first = set_state(states[0])
-        return jax.lax.scan(body, first, (states, actions))[1]
-
-    return jax.jit(jax.vmap(episode))
+    return jax.jit(episodes)
 
 
 def _compare(recorded: dict, ours: dict, task) -> dict:

@@ -16,6 +16,7 @@ import numpy as np
 from flax import nnx
 
 from rgen_jax.policy import networks as nets
+from rgen_jax.sim.wrappers import batched_scan
 
 # What a dataset keeps of a rollout's trajectory (`HSP.rollout(trajectory=True)`).
 DEMO_KEYS = ("obs", "actions", "states", "datagen_info", "skill_info")
@@ -84,9 +85,13 @@ def make_rollout(env, graphdef: nnx.GraphDef, net_config: nets.NetConfig, horizo
     resets: `rollout(state, keys (B, 2)) -> (success (B,) bool, steps (B,) int32 to success,
     unstable (B,) bool)`, `state` the model's `nnx.State`."""
 
-    def episode(state, key):
+    def episodes(state, keys):
         model = nnx.merge(graphdef, state)
-        s = env.reset(jax.random.split(key)[0])
+
+        def start(key):
+            s = env.reset(jax.random.split(key)[0])
+            z = jnp.zeros((), bool)
+            return s, z, jnp.zeros((), jnp.int32), z
 
         def body(carry, _):
             s, done, steps, unstable = carry
@@ -101,10 +106,8 @@ def make_rollout(env, graphdef: nnx.GraphDef, net_config: nets.NetConfig, horizo
             )
             return carry, None
 
-        z = jnp.zeros((), bool)
-        (_, done, steps, unstable), _ = jax.lax.scan(
-            body, (s, z, jnp.zeros((), jnp.int32), z), None, length=horizon
-        )
+        carry = jax.vmap(start)(keys)
+        (_, done, steps, unstable), _ = batched_scan(body, carry, length=horizon)
         return done & ~unstable, steps, unstable
 
-    return jax.jit(jax.vmap(episode, in_axes=(None, 0)))
+    return jax.jit(episodes)

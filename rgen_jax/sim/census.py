@@ -23,6 +23,7 @@ import numpy as np
 from mujoco import mjx
 
 from rgen_jax.sim.env import OSC, Env, State
+from rgen_jax.sim.wrappers import batched_scan
 
 CONDIMS = (1, 3, 4, 6)
 
@@ -86,7 +87,7 @@ def run(
     fn = probe(ngeom, sd)
     dims = [d for d in CONDIMS if np.any(sd == d)]
 
-    def episode(rng):
+    def start(rng):
         rng_env, rng_pol = jax.random.split(rng)
         state, carry = env.reset(rng_env), init(rng_pol)
         zeros = jnp.zeros(ngeom * ngeom, jnp.int32)
@@ -96,34 +97,35 @@ def run(
             "group_full_substeps": jnp.zeros(len(dims), jnp.int32),
             "success": jnp.zeros((), bool), "unstable": jnp.zeros((), bool),
         }  # fmt: skip
+        return state, carry, acc
 
-        def body(inner, _):
-            state, carry, acc = inner
-            action, carry = policy(carry, state)
-            data, cs, ys = env.step_physics(state.data, state.ctrl, action, mode, probe=fn)
-            step = state.step + 1
-            state = env.make_state(data, cs, state.rng, step, env.status(data, step))
-            pts = ys["points"]  # (n_substeps, ngeom**2)
-            acc = {
-                "touch_substeps": acc["touch_substeps"] + jnp.sum(pts > 0, axis=0),
-                "near_substeps": acc["near_substeps"] + jnp.sum(ys["near"], axis=0),
-                "point_substeps": acc["point_substeps"] + jnp.sum(pts, axis=0),
-                "max_points": jnp.maximum(acc["max_points"], jnp.max(pts, axis=0)),
-                "group_max_active": jnp.maximum(
-                    acc["group_max_active"], jnp.max(ys["group_active"], axis=0)
-                ),
-                "group_full_substeps": acc["group_full_substeps"]
-                + jnp.sum(ys["group_full"], axis=0),
-                "success": acc["success"] | state.info["success"],
-                "unstable": acc["unstable"] | state.info["unstable"],
-            }
-            return (state, carry, acc), None
+    def body(inner, _):
+        state, carry, acc = inner
+        action, carry = policy(carry, state)
+        data, cs, ys = env.step_physics(state.data, state.ctrl, action, mode, probe=fn)
+        step = state.step + 1
+        state = env.make_state(data, cs, state.rng, step, env.status(data, step))
+        pts = ys["points"]  # (n_substeps, ngeom**2)
+        acc = {
+            "touch_substeps": acc["touch_substeps"] + jnp.sum(pts > 0, axis=0),
+            "near_substeps": acc["near_substeps"] + jnp.sum(ys["near"], axis=0),
+            "point_substeps": acc["point_substeps"] + jnp.sum(pts, axis=0),
+            "max_points": jnp.maximum(acc["max_points"], jnp.max(pts, axis=0)),
+            "group_max_active": jnp.maximum(
+                acc["group_max_active"], jnp.max(ys["group_active"], axis=0)
+            ),
+            "group_full_substeps": acc["group_full_substeps"] + jnp.sum(ys["group_full"], axis=0),
+            "success": acc["success"] | state.info["success"],
+            "unstable": acc["unstable"] | state.info["unstable"],
+        }
+        return (state, carry, acc), None
 
-        (_, _, acc), _ = jax.lax.scan(body, (state, carry, acc), None, length=steps)
+    def episodes(keys):
+        (_, _, acc), _ = batched_scan(body, jax.vmap(start)(keys), length=steps)
         acc["episodes_touching"] = acc["touch_substeps"] > 0
         return acc
 
-    out = jax.device_get(jax.jit(jax.vmap(episode))(keys))
+    out = jax.device_get(jax.jit(episodes)(keys))
     # Over the batch: maxima stay maxima, per-environment flags stay per environment, the
     # rest are counts and add up.
     maxima, flags = ("max_points", "group_max_active"), ("success", "unstable")

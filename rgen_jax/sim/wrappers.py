@@ -10,6 +10,8 @@ Auto-reset semantics, for an environment whose episode ends at this step:
   - `data`, `ctrl`, `obs`, `step` (0) and `info["object_pos" | "object_quat"]` already belong to
     the new episode, so the next action acts on a valid state.
 Unstable environments are counted in `info["unstable"]` and never stepped further.
+
+`batched_scan` runs per-environment episodes (a scan over steps) for a batch of environments.
 """
 
 import jax
@@ -26,6 +28,33 @@ def select_envs(mask: jax.Array, new, old):
         return jnp.where(m, a, b)
 
     return jax.tree.map(pick, new, old)
+
+
+def batched_scan(step, carry, xs=None, length: int | None = None, xs_batched: bool = False):
+    """`jax.vmap` of the per-environment `lax.scan(step, carry, xs, length)` over a batch, as a
+    scan of the vmapped step: same results, half the tracing.
+
+    `vmap` of a scan batches its body once with the carries that start unbatched (a constant
+    counter, a zero flag, a field of `Env`'s template data) and again once they turn out to be
+    batched, and does so for every scan and while loop nested in the body; a Threading episode
+    of scripted steps traces in 12 s that way and in 6 s as this scan of a vmapped step (CPU),
+    to the same program.
+
+    Args:
+      step: `(carry, x) -> (carry, y)` of one environment.
+      carry: the batch's initial carries, every leaf with a leading batch axis (B, ...), as
+        `jax.vmap` of a per-environment start gives them.
+      xs: per-step inputs: shared by the batch (T, ...), or per environment (B, T, ...) with
+        `xs_batched`; None with `length`.
+
+    Returns:
+      `(carry (B, ...), ys (B, T, ...))`, batch first, as `jax.vmap` of the scan returns them.
+    """
+    if xs_batched:
+        xs = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), xs)
+    vstep = jax.vmap(step, in_axes=(0, 0 if xs_batched else None))
+    carry, ys = jax.lax.scan(vstep, carry, xs, length=length)
+    return carry, jax.tree.map(lambda y: jnp.swapaxes(y, 0, 1), ys)
 
 
 class VmapEnv:
