@@ -13,7 +13,7 @@ from mujoco import mjx
 
 import tasks
 from rgen_jax import geometry
-from rgen_jax.sim import Env, EnvConfig, contacts, scene
+from rgen_jax.sim import Env, EnvConfig, contacts, scene, wrappers
 from rgen_jax.sim import controller as ctl
 from rgen_jax.sim.reference import ReferenceSim, robosuite_model
 from tasks.common import box_scene
@@ -278,12 +278,16 @@ def test_a_pushed_box_moves_as_in_c_mujoco():
         a = jnp.concatenate([jnp.clip((t - pos) / 0.05, -1, 1), jnp.zeros(3), jnp.array([-1.0])])
         return env.step(s, a), None
 
-    def push(shift):
-        s = env.state_at(state.data.qpos.at[adr : adr + 2].add(shift), state.data.qvel)
-        end = jax.lax.scan(body, s, jnp.asarray(targets))[0]
-        return end.data.xpos[b] - s.data.xpos[b]
+    def start(shift):
+        return env.state_at(state.data.qpos.at[adr : adr + 2].add(shift), state.data.qvel)
 
-    moved_mjx = np.median(np.asarray(jax.jit(jax.vmap(push))(jnp.asarray(shifts))), axis=0)
+    @jax.jit
+    def push(shifts):
+        s = jax.vmap(start)(shifts)
+        end = wrappers.batched_scan(body, s, jnp.asarray(targets))[0]
+        return end.data.xpos[:, b] - s.data.xpos[:, b]
+
+    moved_mjx = np.median(np.asarray(push(jnp.asarray(shifts))), axis=0)
     ref = ReferenceSim(robosuite_model(model))
     moved_c = []
     for shift in shifts:
