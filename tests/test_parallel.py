@@ -112,22 +112,25 @@ def test_sharded_physics_matches_one_device(jit_reset, jit_step, tmp_path):
         f"""
         import jax, numpy as np
         from rgen_jax import parallel
-        from rgen_jax.sim import Env, EnvConfig
+        from rgen_jax.sim import Env, EnvConfig, wrappers
         from tasks.common import box_scene
 
         # The session's box-scene environment (tests/conftest.py: `env`).
         env = Env(box_scene(), EnvConfig(cameras=(), horizon=1000), objects=("box",))
 
-        def episode(key):
-            k_reset, k_act = jax.random.split(key)
-            def body(s, k):
-                s = env.step(s, jax.random.uniform(k, (7,), minval=-1.0, maxval=1.0))
-                return s, (s.data.qpos, s.obs["object"], s.info["unstable"])
-            return jax.lax.scan(body, env.reset(k_reset), jax.random.split(k_act, 4))[1]
+        def body(s, k):
+            s = env.step(s, jax.random.uniform(k, (7,), minval=-1.0, maxval=1.0))
+            return s, (s.data.qpos, s.obs["object"], s.info["unstable"])
+
+        def episodes(keys):
+            k_reset, k_act = jax.vmap(jax.random.split, out_axes=1)(keys)
+            start = jax.vmap(env.reset)(k_reset)
+            step_keys = jax.vmap(lambda k: jax.random.split(k, 4))(k_act)
+            return wrappers.batched_scan(body, start, step_keys, xs_batched=True)[1]
 
         keys = jax.random.split(jax.random.PRNGKey(3), 4)
         mesh = parallel.make_mesh(2)
-        split = parallel.data_parallel(jax.vmap(episode), mesh)(keys)
+        split = parallel.data_parallel(episodes, mesh)(keys)
         assert len(split[0].sharding.device_set) == 2, split[0].sharding
         np.savez({str(out)!r}, *jax.device_get(split))
         """
