@@ -38,7 +38,7 @@ def batched_scan(step, carry, xs=None, length: int | None = None, xs_batched: bo
     counter, a zero flag, a field of `Env`'s template data) and again once they turn out to be
     batched, and does so for every scan and while loop nested in the body; a Threading episode
     of scripted steps traces in 12 s that way and in 6 s as this scan of a vmapped step (CPU),
-    to the same program.
+    compiles in about three quarters of the time, and gives equal outputs.
 
     Args:
       step: `(carry, x) -> (carry, y)` of one environment.
