@@ -25,6 +25,20 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Tests marked `fast_compile` spend far longer compiling their programs than running them
+    (a few steps of a scene): they compile with `jax_disable_most_optimizations` (XLA's LLVM
+    backend at -O0: about half the compile time, a physics step 2-4x slower to run). The others
+    compile as users' programs do. Set here, before the test's fixtures, since a fixture compiles
+    under the first test that asks for it; the environment variable carries the setting to the
+    commands a test starts. JAX's in-memory cache ignores the setting (a program compiled earlier
+    in the process stays as it was compiled); the persistent cache keys on it."""
+    fast = item.get_closest_marker("fast_compile") is not None
+    jax.config.update("jax_disable_most_optimizations", fast)
+    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = str(int(fast))
+
+
 @pytest.fixture(scope="session")
 def box_model():
     return box_scene()

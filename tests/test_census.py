@@ -12,6 +12,7 @@ from rgen_jax.sim import census
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_census_sees_the_resting_box_and_nothing_the_arm_cannot_reach(env):
     # The box scene's box starts on the table and the arm holds still 0.3 m above it: only the
     # box-table pair can touch, a face on a face (four points); the pads, fingers and hand never

@@ -20,6 +20,7 @@ def task():
     return tasks.make("coffee", "D2", env_config=EnvConfig(cameras=()))
 
 
+@pytest.mark.fast_compile
 def test_success_on_constructed_states(task):
     env = task.make_env()
     machine = task.free_joint_qpos("coffee_machine_root")
@@ -60,6 +61,7 @@ def test_success_on_constructed_states(task):
 
 
 @pytest.mark.parametrize("variant", ["D0", "D1", "D2"])
+@pytest.mark.fast_compile
 def test_samplers_stay_in_range_never_overlap_and_open_the_lid(variant):
     task = tasks.make("coffee", variant, env_config=EnvConfig(cameras=()))
     (mx, my, myaw), (px, py) = coffee_task._RANGES[variant]
@@ -83,6 +85,7 @@ def test_samplers_stay_in_range_never_overlap_and_open_the_lid(variant):
     assert np.all(sep > coffee_task.MACHINE_RADIUS + coffee_task.POD_RADIUS)
 
 
+@pytest.mark.fast_compile
 def test_object_observation_is_robosuites_57(task):
     env = task.make_env()
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))

@@ -32,6 +32,7 @@ def _quat(axis, angle):
     return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
 
 
+@pytest.mark.fast_compile
 def test_success_and_stage_checks_on_constructed_states(task):
     """Success = lid closed, pod seated, mug upright on the drip plate; the stage predicates
     (mug placed with the lid opened past 2.08 rad, drawer past -0.19 m) on either side."""
@@ -90,6 +91,7 @@ def test_success_and_stage_checks_on_constructed_states(task):
 
 
 @pytest.mark.parametrize("variant", ["D0", "D1", "D2"])
+@pytest.mark.fast_compile
 def test_samplers_stay_in_range_pod_in_drawer_lid_and_drawer_closed(variant):
     task = tasks.make("coffee_preparation", variant, env_config=EnvConfig(cameras=()))
     sample = jax.jit(jax.vmap(task.sample_objects, in_axes=(0, None)))
@@ -193,6 +195,7 @@ def test_scripted_demo_grasps_and_carries_the_mug():
     assert not unstable.any()
 
 
+@pytest.mark.fast_compile
 def test_first_step_slides_a_far_mug_turns_one_facing_the_base_and_skips_both_otherwise():
     """The demonstrator's branches (tasks/coffee_preparation/demo.py), seen in the first step.
     A mug whose handle is within a downward hand's reach and points away from the base skips

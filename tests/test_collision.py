@@ -56,6 +56,7 @@ def test_distance_is_conservative_against_c_mujoco(checker, box_model):
     assert near >= 4
 
 
+@pytest.mark.fast_compile
 def test_free_and_colliding_configurations(checker, box_model):
     qpos = jnp.asarray(box_model.qpos0, jnp.float32)
     q0 = jnp.asarray(ctl.INIT_QPOS, jnp.float32)

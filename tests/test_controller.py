@@ -43,6 +43,7 @@ def _eef(env, state):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_osc_reaches_commanded_delta_poses(env):
     """Delta poses are reached within 5 mm and 3 degrees within 15 control steps."""
     cfg = env.config.controller
@@ -83,6 +84,7 @@ def test_osc_reaches_commanded_delta_poses(env):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_joint_mode_reaches_targets_and_gripper_ramps(env):
     @jax.jit
     def run(rng):

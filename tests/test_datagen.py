@@ -101,6 +101,7 @@ def test_stage_bounds_use_the_first_rise_plus_offset():
         src_lib.stage_bounds([np.zeros(30), None], [(0, 0), (0, 0)], 30, rng)
 
 
+@pytest.mark.fast_compile
 def test_target_poses_invert_target_pose_to_action():
     cfg = ctl.ControllerConfig()
     rng = np.random.default_rng(1)
@@ -113,6 +114,7 @@ def test_target_poses_invert_target_pose_to_action():
     np.testing.assert_allclose(np.asarray(back), actions[:, :6], atol=2e-5)
 
 
+@pytest.mark.fast_compile
 def test_nearest_selection_picks_among_the_k_nearest():
     poses = jnp.stack([jnp.asarray(_pose([0.1 * i, 0, 0.8], 0.0), jnp.float32) for i in range(6)])
     now = jnp.asarray(_pose([0.21, 0, 0.8], 0.0), jnp.float32)

@@ -31,6 +31,7 @@ def _samples(rng, n, spread, episodes=None):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_distillation_cuts_the_pose_error_on_held_out_teacher_labels():
     """A predictor behaviour-cloned from 5 demos (the narrow range they cover) is distilled on
     2000 teacher-labelled rollout states of the wide range: its error on held-out teacher

@@ -49,6 +49,7 @@ def test_observation_keys_shapes_and_privileged_info(env, jit_reset):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_batched_step_equals_one_by_one_and_is_deterministic(env, jit_reset, jit_step, batched):
     venv, vreset, vstep = batched
     rng = jax.random.PRNGKey(7)
@@ -88,6 +89,7 @@ def test_random_actions_for_100_steps_stay_finite(env, batched):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_auto_reset_resets_exactly_the_finished_envs(env, batched):
     venv, vreset, vstep = batched
     auto = AutoResetEnv(env, _B)
@@ -136,6 +138,7 @@ def test_bad_input_gives_clear_errors(box_model, env):
         VmapEnv(env, 0)
 
 
+@pytest.mark.fast_compile
 def test_batched_scan_equals_vmap_of_the_scan():
     """`batched_scan` (a scan of the vmapped step) against `jax.vmap` of the per-environment
     scan: carries that start unbatched in the per-environment form, a nested scan and a while

@@ -65,6 +65,7 @@ def test_experiments_cli_refuses_bad_input(tmp_path, capsys):
     assert not (tmp_path / "skill_gain.md").exists()
 
 
+@pytest.mark.fast_compile
 def test_pose_noise_adds_the_papers_gaussian_to_position_and_rotation_vector():
     T = geometry.pose_matrix(jnp.array([0.1, -0.2, 0.9]), geometry.axis_angle_to_mat(
         jnp.array([0.3, 0.0, 0.2])))  # fmt: skip

@@ -173,6 +173,7 @@ def _place(model, q, body, pos):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_the_hand_stops_at_the_three_piece_base_and_a_peg():
     """Driven 4-12 cm through an obstacle, the hand stops at its surface (a few mm at most
     inside), where without the robot-obstacle pairs it passed through. (The coffee machine's
@@ -225,6 +226,7 @@ def _actions():
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_eef_path_matches_c_mujoco_at_robosuites_options():
     """The same 60 actions give the same end-effector path in MJX (the scene's options: Euler,
     10 iterations, robosuite's air) as in C MuJoCo at robosuite's (Euler, 100 iterations, air),

@@ -62,6 +62,7 @@ def setup():
     return task, policy, models, state
 
 
+@pytest.mark.fast_compile
 def test_stage_start_predicts_with_the_teacher_or_the_learned_model(setup):
     task, policy, models, state = setup
     h = policy.init(jax.random.PRNGKey(1), state)

@@ -25,6 +25,7 @@ def targets(solver):
     return q, np.asarray(pos), np.asarray(rot)
 
 
+@pytest.mark.fast_compile
 def test_jax_ik_agrees_with_mink(solver, targets, box_model):
     q_true, pos, rot = targets
     q_init = jnp.broadcast_to(jnp.asarray(ctl.INIT_QPOS, jnp.float32), (len(pos), 7))

@@ -39,6 +39,7 @@ def test_fk_at_init_qpos_matches_robosuite(env):
     np.testing.assert_allclose(d.cam("robot0_eye_in_hand").xpos, [-0.066, 0.0, 1.114], atol=2e-3)
 
 
+@pytest.mark.fast_compile
 def test_fk_matches_mj_forward_on_random_configs(env):
     model, idx = env.mj_model, env.robot
     qs = _random_arm_configs(model, idx, 16)
@@ -146,6 +147,7 @@ _KINEMATICS_FIELDS = ("xanchor", "xaxis", "xpos", "xmat", "xipos", "ximat", "geo
 
 
 @pytest.mark.parametrize("scene", ["joints", "box", "coffee"])
+@pytest.mark.fast_compile
 def test_scene_kinematics_matches_c_mujoco(box_model, scene):
     """`sim.kinematics` (every step's body, joint, geom and site frames) against `mj_kinematics`
     at random qpos: hinges and slides off their bodies' origins, a ball joint, free bodies with

@@ -59,6 +59,7 @@ def _demo_ids(n, per=10):
     return np.repeat(np.arange(n // per), per).astype(np.int32)
 
 
+@pytest.mark.fast_compile
 def test_pose_head_learns_a_pose_that_depends_on_the_observation():
     rng = np.random.default_rng(1)
     n = 600
@@ -73,6 +74,7 @@ def test_pose_head_learns_a_pose_that_depends_on_the_observation():
     assert last["val_rot_err_deg"] < 5.0, last
 
 
+@pytest.mark.fast_compile
 def test_gmm_head_keeps_both_modes_of_a_bimodal_action():
     """Half the demos go left, half right, from the same observation: a GMM keeps both modes
     (its most likely mean is one of them, not their average) and fits a conditional mode."""
@@ -130,6 +132,7 @@ def test_termination_metrics_without_positive_validation_labels_are_left_out():
         assert all(np.isfinite(v) for v in row.values()), row
 
 
+@pytest.mark.fast_compile
 def test_image_encoder_learns_where_a_bright_square_is():
     """A tiny image problem through the conv encoder with random-shift augmentation."""
     rng = np.random.default_rng(4)

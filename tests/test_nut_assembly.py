@@ -72,6 +72,7 @@ def test_hand_away_threshold_is_robosuites():
 
 
 @pytest.mark.parametrize("variant", ["D0", "D2"])
+@pytest.mark.fast_compile
 def test_samplers_stay_in_range_and_keep_clear(variant):
     task = tasks.make("nut_assembly", variant, env_config=EnvConfig(cameras=()))
     sample = jax.jit(jax.vmap(task.sample_objects, in_axes=(0, None)))
@@ -140,6 +141,7 @@ def test_scripted_demo_places_both_nuts():
         assert first[0] < first[1] and first[0] < first[2] < first[3], first
 
 
+@pytest.mark.fast_compile
 def test_datagen_info_records_the_fixed_pegs(task):
     """Generation transforms the insert segments by the pegs' poses, so a dataset step records
     them along with the nuts (as MimicGen's get_object_poses does)."""

@@ -11,6 +11,7 @@ import textwrap
 
 import jax
 import numpy as np
+import pytest
 
 from rgen_jax.datagen import __main__ as datagen_cli
 from rgen_jax.policy import evaluation
@@ -101,6 +102,7 @@ def _episodes_one_by_one(jit_reset, jit_step, keys, steps):
     return [np.stack([o[i] for o in out]) for i in range(3)]
 
 
+@pytest.mark.fast_compile
 def test_sharded_physics_matches_one_device(jit_reset, jit_step, tmp_path):
     # Batched environment steps (MJX physics, controller, observations) of 4 box-scene
     # environments under random actions, split over 2 devices (a subprocess), against the same

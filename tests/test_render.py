@@ -104,6 +104,7 @@ def test_panda_scene_pixels_match_mj_ray(box_model, cam):
     _check_parity(box_model, cam, (0, 1, 2), qpos=qpos, n_pixels=300)
 
 
+@pytest.mark.fast_compile
 def test_cached_static_hits_equal_full_cast(box_model):
     """A world-fixed camera casts only the moving geoms per render; the images stay the same."""
     cams = ("agentview", "robot0_eye_in_hand")

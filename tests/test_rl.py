@@ -120,6 +120,7 @@ def _toy_trainer(alpha, seed=0):
     return trainer, trainer.init(jax.random.PRNGKey(seed + 1), state)
 
 
+@pytest.mark.fast_compile
 def test_residual_policy_starts_at_the_base_policy():
     trainer, ls = _toy_trainer(alpha=5.0)
     obs = jax.vmap(_reset)(jax.random.split(jax.random.PRNGKey(3), 64))
@@ -162,6 +163,7 @@ def test_the_penalty_bounds_the_residual():
     assert float(runs[500.0]["residual_norm"]) < 0.05
 
 
+@pytest.mark.fast_compile
 def test_killed_finetuning_resumes_from_its_checkpoint(tmp_path):
     """Two chunks, stop, two more from the checkpoint == four chunks straight through."""
     cfg = drq.DrQConfig(lowdim=("pos", "goal"), hidden=32, feature_dim=16)
@@ -192,6 +194,7 @@ def test_killed_finetuning_resumes_from_its_checkpoint(tmp_path):
     assert (tmp_path / "killed" / "curves.png").exists()
 
 
+@pytest.mark.fast_compile
 def test_image_agent_updates_and_starts_at_zero():
     """Image observations: the conv encoder (random-shift augmented in the update) feeds a
     critic and a zero residual; one update moves the critic and the encoder, not yet the

@@ -126,6 +126,7 @@ def test_planned_arm_path_is_free_under_c_mujoco(box_model):
 
 
 @pytest.mark.slow
+@pytest.mark.fast_compile
 def test_planner_relaxes_to_an_end_inside_the_margin_but_not_to_a_deep_goal(box_model):
     """A grasp's initiation pose may sit inside the margin of the object (conservative spheres):
     the plan then keeps that end's clearance (less 1 mm) all along; a goal deeper than

@@ -42,6 +42,7 @@ def _solved_qpos(task, offset_tripod_frame, tripod_yaw=0.4):
     return qpos
 
 
+@pytest.mark.fast_compile
 def test_success_on_constructed_states(task):
     env = task.make_env()
 
@@ -74,6 +75,7 @@ def test_success_on_constructed_states(task):
 
 
 @pytest.mark.parametrize("variant", ["D0", "D1", "D2"])
+@pytest.mark.fast_compile
 def test_samplers_stay_in_range_and_never_overlap(variant):
     task = tasks.make("threading", variant, env_config=EnvConfig(cameras=()))
     (nx, ny, nyaw), (tx, ty, tyaw) = threading_task._RANGES[variant]

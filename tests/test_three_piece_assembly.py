@@ -110,6 +110,7 @@ def test_a_seated_assembly_settles_and_passes_a_misaligned_one_fails(task):
 
 
 @pytest.mark.parametrize("variant", ["D0", "D2"])
+@pytest.mark.fast_compile
 def test_samplers_stay_in_range_and_never_overlap(variant):
     task = tasks.make("three_piece_assembly", variant, env_config=EnvConfig(cameras=()))
     sample = jax.jit(jax.vmap(task.sample_objects, in_axes=(0, None)))
