@@ -90,6 +90,28 @@ def test_success_and_stage_checks_on_constructed_states(task):
         assert row.astype(int).tolist() == case[4], name
 
 
+@pytest.mark.fast_compile
+def test_a_reset_reads_as_the_same_state_with_its_contacts(task):
+    """A reset state carries no contacts (`Env.reset_physics`): its success, stage and grasp
+    checks, the mug's contact with the plate among them, read as they do from the same state
+    with its contacts computed (`state_at`), over 16 D2 resets."""
+    env = task.make_env()
+
+    def signals(d):
+        terms = [s.termination(d) for s in task.stages() if s.termination is not None]
+        return jnp.stack([task.success(d), task.mug_grasped(d), task.pod_grasped(d), *terms])
+
+    @jax.jit
+    @jax.vmap
+    def both(key):
+        s = env.reset(key)
+        return signals(s.data), signals(env.state_at(s.data.qpos, s.data.qvel).data)
+
+    reset, refreshed = jax.device_get(both(jax.random.split(jax.random.PRNGKey(0), 16)))
+    np.testing.assert_array_equal(reset, refreshed)
+    assert not reset.any()
+
+
 @pytest.mark.parametrize("variant", ["D0", "D1", "D2"])
 @pytest.mark.fast_compile
 def test_samplers_stay_in_range_pod_in_drawer_lid_and_drawer_closed(variant):

@@ -185,7 +185,13 @@ class Env:
         return self._make_state(data, cs, rng_next, jnp.zeros((), jnp.int32))
 
     def reset_physics(self, rng: jax.Array) -> tuple[mjx.Data, ctl.ControllerState]:
-        """The physics part of `reset` (no observation, no rendering)."""
+        """The physics part of `reset` (no observation, no rendering).
+
+        The reset state has its poses but no contacts (the contact list is empty; a scene with
+        sensors gets `mjx.forward`): the arm starts clear above the sampled objects, so every
+        grasp and contact check reads False from it either way, and the first substep finds
+        the contacts again. Leaving out the collision pass takes about a fifth off the compile
+        of every program that resets a scene (a rollout: its start, an auto-reset)."""
         rng_arm, rng_obj = jax.random.split(rng)
         idx = self.robot
         noise = self.config.init_noise * jax.random.normal(rng_arm, (7,))
@@ -194,7 +200,7 @@ class Env:
         if self._sample_objects is not None:
             qpos = self._sample_objects(rng_obj, qpos)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
-        data = self.refresh(data)
+        data = mjx.forward(self.mjx_model, data) if self._has_sensors else self._place(data)
         return data, ctl.init_controller(idx, data)
 
     def refresh(self, data: mjx.Data) -> mjx.Data:
