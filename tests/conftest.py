@@ -23,6 +23,11 @@ _CACHE = pathlib.Path(
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# Every command (train.py, evaluate.py, `python -m rgen_jax.datagen`, ...) sets full-precision
+# matmuls before it compiles; the tests compile under the same setting from the start, so that
+# a command a test runs in this process leaves the setting as it was and the two workers'
+# programs stay identical for the persistent cache to share.
+jax.config.update("jax_default_matmul_precision", "highest")
 
 
 @pytest.hookimpl(tryfirst=True)

@@ -14,7 +14,10 @@ _B = 4
 
 @pytest.fixture(scope="module")
 def batched(env):
-    venv = VmapEnv(env, _B)
+    """A batch of `_B` box-scene environments: the reset and the auto-reset step, the batched
+    program every test here runs (an environment that has not finished steps as `VmapEnv`
+    steps it; each further program costs about half a minute to compile on a CPU)."""
+    venv = AutoResetEnv(env, _B)
     return venv, jax.jit(venv.reset), jax.jit(venv.step)
 
 
@@ -51,6 +54,7 @@ def test_observation_keys_shapes_and_privileged_info(env, jit_reset):
 @pytest.mark.slow
 @pytest.mark.fast_compile
 def test_batched_step_equals_one_by_one_and_is_deterministic(env, jit_reset, jit_step, batched):
+    # One step from a reset finishes no environment, so the auto-reset step is the plain one.
     venv, vreset, vstep = batched
     rng = jax.random.PRNGKey(7)
     actions = _actions(1, _B)
@@ -72,7 +76,9 @@ def test_batched_step_equals_one_by_one_and_is_deterministic(env, jit_reset, jit
 
 @pytest.mark.slow
 def test_random_actions_for_100_steps_stay_finite(env, batched):
-    # The compiled batched step, called 100 times (a scan would be one more program to compile).
+    # The compiled batched step, called 100 times (a scan would be one more program to compile);
+    # within the 1000-step horizon an environment finishes only by blowing up, which sets
+    # `unstable` on that step.
     venv, vreset, vstep = batched
     actions = jax.random.uniform(jax.random.PRNGKey(2), (100, _B, 7), minval=-1, maxval=1)
     state = vreset(jax.random.PRNGKey(3))
@@ -90,10 +96,8 @@ def test_random_actions_for_100_steps_stay_finite(env, batched):
 
 @pytest.mark.slow
 @pytest.mark.fast_compile
-def test_auto_reset_resets_exactly_the_finished_envs(env, batched):
-    venv, vreset, vstep = batched
-    auto = AutoResetEnv(env, _B)
-    astep = jax.jit(auto.step)
+def test_auto_reset_resets_exactly_the_finished_envs(env, batched, jit_step):
+    venv, vreset, astep = batched
     state = vreset(jax.random.PRNGKey(11))
     horizon = env.config.horizon
     # Env 1 is one step from its horizon; env 2 has blown up (NaN velocity).
@@ -101,16 +105,17 @@ def test_auto_reset_resets_exactly_the_finished_envs(env, batched):
     state = state.replace(data=state.data.replace(qvel=state.data.qvel.at[2, 0].set(jnp.nan)))
     actions = _actions(5, _B)
     out = astep(state, actions)
-    plain = vstep(state, actions)
     np.testing.assert_array_equal(np.asarray(out.done), [False, True, True, False])
     np.testing.assert_array_equal(np.asarray(out.info["truncated"]), [False, True, False, False])
     np.testing.assert_array_equal(np.asarray(out.info["unstable"]), [False, False, True, False])
     np.testing.assert_array_equal(np.asarray(out.step), [1, 0, 0, 1])
-    # Unfinished envs are the plain step (to float32 round-off: the two programs compile
-    # differently); finished ones are fresh resets from their key.
+    # Unfinished envs are the plain step, here one environment at a time (to float32 round-off,
+    # as in the test above: a batched and a one-environment program compile differently);
+    # finished ones are fresh resets from their key.
     for i in (0, 3):
-        np.testing.assert_allclose(np.asarray(out.data.qpos[i]), np.asarray(plain.data.qpos[i]),
-                                   atol=1e-7)  # fmt: skip
+        plain = jit_step(jax.tree.map(lambda x, i=i: x[i], state), actions[i])
+        np.testing.assert_allclose(np.asarray(out.data.qpos[i]), np.asarray(plain.data.qpos),
+                                   atol=1e-5)  # fmt: skip
     for i in (1, 2):
         fresh = jax.jit(env.reset_physics)(jax.random.split(state.rng[i])[1])[0]
         np.testing.assert_allclose(out.data.qpos[i], fresh.qpos, atol=1e-6)

@@ -231,7 +231,6 @@ def test_eef_path_matches_c_mujoco_at_robosuites_options():
     """The same 60 actions give the same end-effector path in MJX (the scene's options: Euler,
     10 iterations, robosuite's air) as in C MuJoCo at robosuite's (Euler, 100 iterations, air),
     within 2 mm and 1 degree; without the air the wrist yaw alone drifts by about 8 degrees."""
-    jax.config.update("jax_default_matmul_precision", "highest")
     actions = _actions()
     model = box_scene()
     env = Env(model, EnvConfig(cameras=(), init_noise=0.0), objects=("box",))
@@ -265,7 +264,6 @@ def test_a_pushed_box_moves_as_in_c_mujoco():
     more, see README). A push is chaotic: in MJX, arm starts 1e-6 rad apart end 1 cm apart
     sideways, and C MuJoCo's sideways travel spreads 2.7-8.3 mm over box starts 0.5 mm apart, so
     one run compares float rounding; the medians over 8 starts shifted by +-0.5 mm are compared."""
-    jax.config.update("jax_default_matmul_precision", "highest")
     targets = np.array([(-0.075, 0.035, 0.835)] * 20 + [(0.03, 0.035, 0.835)] * 25, np.float32)
     model = box_scene()
     env = Env(model, EnvConfig(cameras=(), init_noise=0.0), objects=("box",))

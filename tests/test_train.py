@@ -32,10 +32,10 @@ from rgen_jax.rl import distill, drq, finetune, skill
 # thread skill trained again with its new termination, `test_refine_trains_on_...`) is skipped
 # here: its RL programs would compile a second time. Two evaluation jobs make every rollout
 # batch two episodes: one batch per distillation iteration, termination fine-tuning and
-# start-state collection. A 150-step horizon halves the rollouts (about 35 s each at 300 steps
-# on 2 cores) and still sees the thread stage start (after 55-60 steps).
+# start-state collection. A 100-step horizon cuts the rollouts to a third (about 35 s each at
+# 300 steps on 2 cores) and still sees the thread stage start (after 55-60 steps).
 SMOKE = ["--task", "threading", "--preset", "smoke", "--steps", "all", "--set", "num_generate=1",
-         "--set", "gen_batch=4", "--set", "eval_episodes=1", "--set", "horizon=150",
+         "--set", "gen_batch=4", "--set", "eval_episodes=1", "--set", "horizon=100",
          "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
          "--set", "term_stages=grasp_needle", "--set", "distill_episodes=2",
          "--set", "term_episodes=2", "--set", "rl_pool=2"]  # fmt: skip
