@@ -96,26 +96,26 @@ def test_random_actions_for_100_steps_stay_finite(env, batched):
 
 @pytest.mark.slow
 @pytest.mark.fast_compile
-def test_auto_reset_resets_exactly_the_finished_envs(env, batched, jit_step):
+def test_auto_reset_resets_exactly_the_finished_envs(env, batched):
     venv, vreset, astep = batched
     state = vreset(jax.random.PRNGKey(11))
+    actions = _actions(5, _B)
+    plain = astep(state, actions)  # nothing finishes: the plain step
+    assert not np.asarray(plain.done).any()
     horizon = env.config.horizon
     # Env 1 is one step from its horizon; env 2 has blown up (NaN velocity).
     state = state.replace(step=state.step.at[1].set(horizon - 1))
     state = state.replace(data=state.data.replace(qvel=state.data.qvel.at[2, 0].set(jnp.nan)))
-    actions = _actions(5, _B)
     out = astep(state, actions)
     np.testing.assert_array_equal(np.asarray(out.done), [False, True, True, False])
     np.testing.assert_array_equal(np.asarray(out.info["truncated"]), [False, True, False, False])
     np.testing.assert_array_equal(np.asarray(out.info["unstable"]), [False, False, True, False])
     np.testing.assert_array_equal(np.asarray(out.step), [1, 0, 0, 1])
-    # Unfinished envs are the plain step, here one environment at a time (to float32 round-off,
-    # as in the test above: a batched and a one-environment program compile differently);
-    # finished ones are fresh resets from their key.
+    # Unfinished envs step as they do when none of the batch finishes; finished ones are fresh
+    # resets from their key.
     for i in (0, 3):
-        plain = jit_step(jax.tree.map(lambda x, i=i: x[i], state), actions[i])
-        np.testing.assert_allclose(np.asarray(out.data.qpos[i]), np.asarray(plain.data.qpos),
-                                   atol=1e-5)  # fmt: skip
+        np.testing.assert_allclose(np.asarray(out.data.qpos[i]), np.asarray(plain.data.qpos[i]),
+                                   atol=1e-7)  # fmt: skip
     for i in (1, 2):
         fresh = jax.jit(env.reset_physics)(jax.random.split(state.rng[i])[1])[0]
         np.testing.assert_allclose(out.data.qpos[i], fresh.qpos, atol=1e-6)
