@@ -187,11 +187,11 @@ class Env:
     def reset_physics(self, rng: jax.Array) -> tuple[mjx.Data, ctl.ControllerState]:
         """The physics part of `reset` (no observation, no rendering).
 
-        The reset state has its poses but no contacts (the contact list is empty; a scene with
-        sensors gets `mjx.forward`): the arm starts clear above the sampled objects, so every
-        grasp and contact check reads False from it either way, and the first substep finds
-        the contacts again. Leaving out the collision pass takes about a fifth off the compile
-        of every program that resets a scene (a rollout: its start, an auto-reset)."""
+        The reset state has its poses but no contacts (`refresh` without them): the arm starts
+        clear above the sampled objects, so every grasp and contact check reads False from it
+        either way, and the first substep finds the contacts again. Leaving out the collision
+        pass takes about a fifth off the compile of every program that resets a scene (a
+        rollout: its start, an auto-reset)."""
         rng_arm, rng_obj = jax.random.split(rng)
         idx = self.robot
         noise = self.config.init_noise * jax.random.normal(rng_arm, (7,))
@@ -200,12 +200,13 @@ class Env:
         if self._sample_objects is not None:
             qpos = self._sample_objects(rng_obj, qpos)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
-        data = mjx.forward(self.mjx_model, data) if self._has_sensors else self._place(data)
+        data = self.refresh(data, contacts=False)
         return data, ctl.init_controller(idx, data)
 
-    def refresh(self, data: mjx.Data) -> mjx.Data:
-        """`data` with the body, site and camera poses and the contacts of its `qpos`: what a
-        state is read for (observations, controller goals, grasp and success checks).
+    def refresh(self, data: mjx.Data, contacts: bool = True) -> mjx.Data:
+        """`data` with the body, site and camera poses and (`contacts`) the contacts of its
+        `qpos`: what a state is read for (observations, controller goals, grasp and success
+        checks); without `contacts` the contact list stays as in `data`.
 
         A step recomputes everything else from qpos and qvel, and `mjx.forward` leaves
         `qacc_warmstart` alone, so skipping the dynamics (the constraint solver) changes no
@@ -214,7 +215,8 @@ class Env:
         m = self.mjx_model
         if self._has_sensors:
             return mjx.forward(m, data)
-        return mjx.collision(m, self._place(data))
+        data = self._place(data)
+        return mjx.collision(m, data) if contacts else data
 
     def state_at(
         self, qpos: jax.Array, qvel: jax.Array, q_init: jax.Array | None = None,
