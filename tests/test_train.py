@@ -24,21 +24,22 @@ from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
 from rgen_jax.rl import distill, drq, finetune, skill
 
-# One generated demo keeps the CPU run short: generation stops after its first batch of four
-# attempts, which at D0 with this seed all succeed. The evaluation runs the teacher's variants
+# One generated demo keeps the CPU run short: generation stops after its first batch of two
+# attempts, at D0 with this seed both successful. The evaluation runs the teacher's variants
 # (one plan per stage): the learned predictor of one demo replans at most steps, seconds each on
 # a CPU (replanning has its own tests in test_hsp.py). Every stage gets both distillation
 # iterations; the grasp's termination is fine-tuned, not the thread's, so the refine step (the
 # thread skill trained again with its new termination, `test_refine_trains_on_...`) is skipped
 # here: its RL programs would compile a second time. Two evaluation jobs make every rollout
 # batch two episodes: one batch per distillation iteration, termination fine-tuning and
-# start-state collection. A 100-step horizon cuts the rollouts to a third (about 35 s each at
-# 300 steps on 2 cores) and still sees the thread stage start (after 55-60 steps).
+# start-state collection (one start state is all the residual RL needs here). A 100-step
+# horizon cuts the rollouts to a third (about 35 s each at 300 steps on 2 cores) and still
+# sees the thread stage start (after 55-60 steps).
 SMOKE = ["--task", "threading", "--preset", "smoke", "--steps", "all", "--set", "num_generate=1",
-         "--set", "gen_batch=4", "--set", "eval_episodes=1", "--set", "horizon=100",
+         "--set", "gen_batch=2", "--set", "eval_episodes=1", "--set", "horizon=100",
          "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
          "--set", "term_stages=grasp_needle", "--set", "distill_episodes=2",
-         "--set", "term_episodes=2", "--set", "rl_pool=2"]  # fmt: skip
+         "--set", "term_episodes=2", "--set", "rl_pool=1"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")

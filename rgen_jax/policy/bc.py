@@ -12,6 +12,7 @@ steps) on minibatches drawn with replacement; images get DrQ's random shift.
 """
 
 import dataclasses
+import functools
 import json
 import pathlib
 from collections.abc import Callable
@@ -137,18 +138,27 @@ def make_model(kind: str, cfg: nets.NetConfig, samples: dict, seed: int) -> nets
     return model
 
 
-def make_loss(kind: str, cfg: nets.NetConfig, pos_weight: float = 1.0) -> Callable:
-    """`loss(model, sample) -> (loss, metrics)` for ONE sample (vmapped by the trainer)."""
+@dataclasses.dataclass(frozen=True)
+class Loss:
+    """`loss(model, sample, pos_weight) -> (loss, metrics)` of ONE sample of a model kind
+    (vmapped by the trainer). `pos_weight`, the termination classifier's weight of positive
+    labels, is an argument of the compiled trainer, not part of it: classifiers of differently
+    balanced sets train in one program. It takes no part in comparisons (the jit cache's key)."""
 
-    def loss(model, s):
+    kind: str
+    cfg: nets.NetConfig
+    pos_weight: float = dataclasses.field(default=1.0, compare=False)
+
+    def __call__(self, model, s, pos_weight=None):
+        pos_weight = self.pos_weight if pos_weight is None else pos_weight
         out = model(s["obs"])
-        if kind == nets.POSE:
+        if self.kind == nets.POSE:
             T = nets.decode_pose(out)
             dpos, drot = nets.pose_errors(T, s["T_init"])
             return nets.pose_loss(T, s["T_init"]), {"pos_err_m": dpos, "rot_err_deg": drot}
-        if kind == nets.SKILL:
-            mode = nets.gmm_mode(cfg, out)
-            return nets.gmm_nll(cfg, out, s["action"]), {
+        if self.kind == nets.SKILL:
+            mode = nets.gmm_mode(self.cfg, out)
+            return nets.gmm_nll(self.cfg, out, s["action"]), {
                 "action_mse": jnp.mean((mode - s["action"]) ** 2)
             }
         label = s["label"]
@@ -159,7 +169,10 @@ def make_loss(kind: str, cfg: nets.NetConfig, pos_weight: float = 1.0) -> Callab
             "specificity": jnp.where(label, jnp.nan, correct),
         }
 
-    return loss
+
+def make_loss(kind: str, cfg: nets.NetConfig, pos_weight: float = 1.0) -> Loss:
+    """The per-sample loss of `kind` (see `Loss`)."""
+    return Loss(kind, cfg, float(pos_weight))
 
 
 def _augment(rng, obs, cameras, pad, noise_std):
@@ -176,6 +189,82 @@ def _augment(rng, obs, cameras, pad, noise_std):
     return obs
 
 
+@dataclasses.dataclass(frozen=True)
+class _Program:
+    """What a compiled training program depends on besides its arguments' shapes."""
+
+    graphdef: nnx.GraphDef
+    loss_fn: Callable
+    cameras: tuple[str, ...]
+    batch_size: int
+    log_every: int
+    lr: float
+    weight_decay: float
+    grad_clip: float
+    augment_pad: int
+
+    def optimizer(self) -> optax.GradientTransformation:
+        return optax.chain(
+            optax.clip_by_global_norm(self.grad_clip),
+            optax.adamw(self.lr, weight_decay=self.weight_decay),
+        )
+
+    def losses(self, params, stats, batch, pos_weight):
+        m = nnx.merge(self.graphdef, params, stats)
+        if isinstance(self.loss_fn, Loss):
+            return jax.vmap(lambda s: self.loss_fn(m, s, pos_weight))(batch)
+        return jax.vmap(lambda s: self.loss_fn(m, s))(batch)
+
+    def sgd_step(self, carry, rng, stats, data, n, noise_std, pos_weight):
+        params, opt_state = carry
+        rng_b, rng_a = jax.random.split(rng)
+        idx = jax.random.randint(rng_b, (self.batch_size,), 0, n)
+        batch = jax.tree.map(lambda x: x[idx], data)
+
+        def batch_loss(params):
+            obs = _augment(rng_a, batch["obs"], self.cameras, self.augment_pad, noise_std)
+            losses, metrics = self.losses(params, stats, dict(batch, obs=obs), pos_weight)
+            return losses.mean(), metrics
+
+        (loss, _), grads = jax.value_and_grad(batch_loss, has_aux=True)(params)
+        updates, opt_state = self.optimizer().update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), loss
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _chunk(program: _Program, params, opt_state, rng, stats, data, n, noise_std, pos_weight):
+    """`log_every` SGD steps as one scan; the mean training loss."""
+    keys = jax.random.split(rng, program.log_every)
+
+    def step(carry, key):
+        return program.sgd_step(carry, key, stats, data, n, noise_std, pos_weight)
+
+    (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), keys)
+    return params, opt_state, losses.mean()
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _one_step(program: _Program, carry, rng, stats, data, n, noise_std, pos_weight):
+    return program.sgd_step(carry, rng, stats, data, n, noise_std, pos_weight)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _evaluate(program: _Program, params, stats, batch, pos_weight):
+    losses, metrics = program.losses(params, stats, batch, pos_weight)
+    return losses.mean(), jax.tree.map(jnp.nanmean, metrics)
+
+
+def padded_rows(n: int) -> int:
+    """Rows a training set of `n` samples is padded to (never sampled): at least 256, else the
+    next multiple of an eighth of the power of two at or above `n` (at most a quarter more).
+    Sets of one model kind then share a compiled trainer: the stages of a task, the
+    distillation's and termination fine-tuning's retraining."""
+    if n <= 256:
+        return 256
+    step = 1 << max((n - 1).bit_length() - 3, 0)
+    return -(-n // step) * step
+
+
 def train(
     model: nets.HSPNet,
     loss_fn: Callable,
@@ -184,64 +273,45 @@ def train(
     config: BCConfig,
     log: Callable[[str], None] | None = None,
 ) -> tuple[nets.HSPNet, list[dict]]:
-    """Train `model` in place of a copy; returns the trained model and the loss history."""
+    """Train `model` in place of a copy; returns the trained model and the loss history.
+
+    The training set, its size, the model's input statistics and a `Loss`'s `pos_weight` are
+    arguments of the compiled programs, which are cached by model structure, loss kind and the
+    optimiser's settings: a second model of the same kind compiles nothing."""
     cfg = config
     graphdef, params, stats = nnx.split(model, nnx.Param, nets.Stat)
-    tx = optax.chain(
-        optax.clip_by_global_norm(cfg.grad_clip),
-        optax.adamw(cfg.lr, weight_decay=cfg.weight_decay),
-    )
-    opt_state = tx.init(params)
-    data = jax.tree.map(jnp.asarray, {k: v for k, v in train_set.items() if k != "demo"})
+    cameras = tuple(model.cfg.cameras)
+    program = _Program(graphdef, loss_fn, cameras, cfg.batch_size, cfg.log_every, cfg.lr,
+                       cfg.weight_decay, cfg.grad_clip, cfg.augment_pad)  # fmt: skip
+    opt_state = program.optimizer().init(params)
     n = len(train_set["demo"])
-    cameras = model.cfg.cameras
+    rows = padded_rows(n)
+    data = jax.tree.map(
+        lambda x: jnp.asarray(np.pad(np.asarray(x), [(0, rows - n)] + [(0, 0)] * (np.ndim(x) - 1))),
+        {k: v for k, v in train_set.items() if k != "demo"},
+    )
     noise_std = {}
     if cfg.obs_noise > 0:
         noise_std = {
-            k: cfg.obs_noise * jnp.maximum(jnp.std(data["obs"][k], axis=0), 1e-3)
+            k: cfg.obs_noise * jnp.maximum(jnp.std(data["obs"][k][:n], axis=0), 1e-3)
             for k in model.cfg.lowdim
         }
-
-    def batch_loss(params, batch, rng):
-        m = nnx.merge(graphdef, params, stats)
-        obs = _augment(rng, batch["obs"], cameras, cfg.augment_pad, noise_std)
-        batch = dict(batch, obs=obs)
-        losses, metrics = jax.vmap(lambda s: loss_fn(m, s))(batch)
-        return losses.mean(), jax.tree.map(jnp.nanmean, metrics)
-
-    def sgd_step(carry, rng):
-        params, opt_state = carry
-        rng_b, rng_a = jax.random.split(rng)
-        idx = jax.random.randint(rng_b, (cfg.batch_size,), 0, n)
-        batch = jax.tree.map(lambda x: x[idx], data)
-        (loss, _), grads = jax.value_and_grad(batch_loss, has_aux=True)(params, batch, rng_a)
-        updates, opt_state = tx.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state), loss
-
-    @jax.jit
-    def chunk(params, opt_state, rng):
-        keys = jax.random.split(rng, cfg.log_every)
-        (params, opt_state), losses = jax.lax.scan(sgd_step, (params, opt_state), keys)
-        return params, opt_state, losses.mean()
-
-    one_step = jax.jit(sgd_step)
+    pos_weight = jnp.float32(loss_fn.pos_weight if isinstance(loss_fn, Loss) else 1.0)
+    args = (stats, data, jnp.int32(n), noise_std, pos_weight)
 
     def chunk_loop(params, opt_state, rng):
         # Rolled scans over convolutions are 8-30x slower on XLA-CPU (and unrolling them
         # compiles for minutes): one jitted step per Python iteration there.
         losses = []
         for key in jax.random.split(rng, cfg.log_every):
-            (params, opt_state), loss = one_step((params, opt_state), key)
+            (params, opt_state), loss = _one_step(program, (params, opt_state), key, *args)
             losses.append(loss)
         return params, opt_state, jnp.mean(jnp.stack(losses))
 
-    run_chunk = chunk_loop if cameras and jax.default_backend() == "cpu" else chunk
+    def chunk(params, opt_state, rng):
+        return _chunk(program, params, opt_state, rng, *args)
 
-    @jax.jit
-    def evaluate(params, batch):
-        m = nnx.merge(graphdef, params, stats)
-        losses, metrics = jax.vmap(lambda s: loss_fn(m, s))(batch)
-        return losses.mean(), jax.tree.map(jnp.nanmean, metrics)
+    run_chunk = chunk_loop if cameras and jax.default_backend() == "cpu" else chunk
 
     val = None
     if val_set is not None:
@@ -258,7 +328,7 @@ def train(
         params, opt_state, train_loss = run_chunk(params, opt_state, rng_c)
         row = {"step": (c + 1) * cfg.log_every, "train_loss": float(train_loss)}
         if val is not None:
-            val_loss, metrics = evaluate(params, val)
+            val_loss, metrics = _evaluate(program, params, stats, val, pos_weight)
             row["val_loss"] = float(val_loss)
             # A metric with no samples in the validation set (recall without a positive label)
             # is left out rather than reported as NaN.
