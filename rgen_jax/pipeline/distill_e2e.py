@@ -92,6 +92,9 @@ def train_variant(run: Run, task, variant: str, demos: list[dict], log=print) ->
     write_json(run.root / "e2e" / f"history_{variant}.json", history)
 
 
+_ROLLOUTS: dict = {}
+
+
 def evaluate_variant(run: Run, task, variant: str, episodes: int | None = None,
                      seeds: list[int] | None = None, batch: int | None = None) -> dict:  # fmt: skip
     """Success of models/e2e_<variant> alone over `episodes` per seed (default: the run's
@@ -104,7 +107,13 @@ def evaluate_variant(run: Run, task, variant: str, episodes: int | None = None,
     cams = task.cameras if ncfg.cameras else ()
     task.env_config = dataclasses.replace(task.env_config, cameras=cams, terminate_on_success=False)
     horizon = cfg.horizon or task.horizon
-    rollout = e2e.make_rollout(task.make_env(), graphdef, ncfg, horizon)
+    # One program per task, environment settings, network and horizon in a process (train.py's
+    # step and evaluate.py's e2e variants), whatever the checkpoint's values.
+    key = (task.name, task.variant, str(task.scene), task.contact_deviations, task.env_config,
+           graphdef, ncfg, horizon)  # fmt: skip
+    if key not in _ROLLOUTS:
+        _ROLLOUTS[key] = e2e.make_rollout(task.make_env(), graphdef, ncfg, horizon)
+    rollout = _ROLLOUTS[key]
     state = jax.tree.map(lambda x: x[0], stacked)
     per_seed, steps, unstable, total = [], [], 0, 0
     for seed in seeds:
