@@ -114,6 +114,28 @@ def test_termination_head_learns_an_imbalanced_threshold():
     assert last["val_recall"] > 0.9, last
 
 
+def test_classifiers_share_one_trainer_and_padding_rows_are_never_drawn():
+    """Twelve samples at x = 0, all terminations: the set is padded to 256 rows of x = 0
+    labelled False, so a classifier trained on draws of the padding would learn "rarely"
+    (a logit near log(12 / 244) = -3); it learns "always". A second classifier, on a set of
+    another size and balance, trains in the program the first one compiled."""
+
+    def fit(n, pos_weight):
+        samples = {"obs": {"x": np.zeros((n, 1), np.float32)}, "label": np.ones(n, bool),
+                   "demo": np.arange(n, dtype=np.int32)}  # fmt: skip
+        model = bc.make_model(nets.TERM, STATE_CFG, samples, seed=0)
+        config = bc.BCConfig(steps=400, batch_size=32, lr=1e-2, log_every=200)
+        loss = bc.make_loss(nets.TERM, STATE_CFG, pos_weight)
+        model, _ = bc.train(model, loss, samples, None, config)
+        return float(model({"x": jnp.zeros(1)})[0])
+
+    assert bc.padded_rows(12) == 256 and bc.padded_rows(1025) == 1280
+    assert fit(12, 1.0) > 2.0
+    programs = bc._chunk._cache_size()
+    assert fit(40, 3.0) > 2.0
+    assert bc._chunk._cache_size() == programs
+
+
 def test_termination_metrics_without_positive_validation_labels_are_left_out():
     """A validation set without a positive label (a stage whose held-out demo never reached
     its termination) reports accuracy and specificity, and no recall rather than NaN."""
