@@ -149,8 +149,7 @@ class Loss:
     cfg: nets.NetConfig
     pos_weight: float = dataclasses.field(default=1.0, compare=False)
 
-    def __call__(self, model, s, pos_weight=None):
-        pos_weight = self.pos_weight if pos_weight is None else pos_weight
+    def __call__(self, model, s, pos_weight):
         out = model(s["obs"])
         if self.kind == nets.POSE:
             T = nets.decode_pose(out)
@@ -194,7 +193,7 @@ class _Program:
     """What a compiled training program depends on besides its arguments' shapes."""
 
     graphdef: nnx.GraphDef
-    loss_fn: Callable
+    loss_fn: Loss
     cameras: tuple[str, ...]
     batch_size: int
     log_every: int
@@ -211,9 +210,7 @@ class _Program:
 
     def losses(self, params, stats, batch, pos_weight):
         m = nnx.merge(self.graphdef, params, stats)
-        if isinstance(self.loss_fn, Loss):
-            return jax.vmap(lambda s: self.loss_fn(m, s, pos_weight))(batch)
-        return jax.vmap(lambda s: self.loss_fn(m, s))(batch)
+        return jax.vmap(lambda s: self.loss_fn(m, s, pos_weight))(batch)
 
     def sgd_step(self, carry, rng, stats, data, n, noise_std, pos_weight):
         params, opt_state = carry
@@ -267,7 +264,7 @@ def padded_rows(n: int) -> int:
 
 def train(
     model: nets.HSPNet,
-    loss_fn: Callable,
+    loss_fn: Loss,
     train_set: dict,
     val_set: dict | None,
     config: BCConfig,
@@ -275,7 +272,7 @@ def train(
 ) -> tuple[nets.HSPNet, list[dict]]:
     """Train `model` in place of a copy; returns the trained model and the loss history.
 
-    The training set, its size, the model's input statistics and a `Loss`'s `pos_weight` are
+    The training set, its size, the model's input statistics and the loss's `pos_weight` are
     arguments of the compiled programs, which are cached by model structure, loss kind and the
     optimiser's settings: a second model of the same kind compiles nothing."""
     cfg = config
@@ -296,7 +293,7 @@ def train(
             k: cfg.obs_noise * jnp.maximum(jnp.std(data["obs"][k][:n], axis=0), 1e-3)
             for k in model.cfg.lowdim
         }
-    pos_weight = jnp.float32(loss_fn.pos_weight if isinstance(loss_fn, Loss) else 1.0)
+    pos_weight = jnp.float32(loss_fn.pos_weight)
     args = (stats, data, jnp.int32(n), noise_std, pos_weight)
 
     def chunk_loop(params, opt_state, rng):
