@@ -34,12 +34,14 @@ from rgen_jax.rl import distill, drq, finetune, skill
 # batch two episodes: one batch per distillation iteration, termination fine-tuning and
 # start-state collection (one start state is all the residual RL needs here). A 100-step
 # horizon cuts the rollouts to a third (about 35 s each at 300 steps on 2 cores) and still
-# sees the thread stage start (after 55-60 steps).
+# sees the thread stage start (after 55-60 steps). Behaviour cloning takes 2000 steps (the
+# preset's 6000 are for task success, which this one-demo run does not look for).
 SMOKE = ["--task", "threading", "--preset", "smoke", "--steps", "all", "--set", "num_generate=1",
          "--set", "gen_batch=2", "--set", "eval_episodes=1", "--set", "horizon=100",
          "--set", "variants=hsp_priv,reinforcegen_priv", "--set", "distill_stages=all",
          "--set", "term_stages=grasp_needle", "--set", "distill_episodes=2",
-         "--set", "term_episodes=2", "--set", "rl_pool=1"]  # fmt: skip
+         "--set", "term_episodes=2", "--set", "rl_pool=1",
+         "--set", "bc_steps=2000"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -150,7 +150,7 @@ class PipelineConfig:
 PRESETS = {
     "paper": {},
     # Tiny sizes for a 2-core CPU (state observations, D0 resets). By default the smoke preset
-    # runs the behaviour-cloning chain (`PRESET_STEPS`; cold, the compiles are most of its 6
+    # runs the behaviour-cloning chain (`PRESET_STEPS`; cold, the compiles are half of its 8.5
     # minutes) and evaluates HSP-Priv and HSP; `--steps all` adds the fine-tuning steps at the
     # sizes below (residual RL compiles programs of its own).
     "smoke": dict(
@@ -163,7 +163,9 @@ PRESETS = {
         max_attempts=64,
         obs="state",
         hidden=(64, 64),
-        bc_steps=2000,
+        # 6000 steps: HSP-Priv threads in 4 of 16 D0 episodes (two BC seeds); at 2000 in 0
+        # of 16, the thread skill reaching the ring but not within the 1.2 cm of the check.
+        bc_steps=6000,
         bc_batch=64,
         bc_lr=1e-3,
         # Input noise keeps the skill models from memorising the generation's action noise,
@@ -202,9 +204,9 @@ PRESETS = {
         distill_rollout="hsp",
         term_episodes=5,
         term_steps=200,
-        eval_episodes=4,  # per variant, both variants in one batch
+        eval_episodes=6,  # per variant, both variants in one batch
         eval_seeds=(0,),
-        eval_batch=8,
+        eval_batch=12,
         horizon=300,  # generated Threading D0 demos take about 270 steps
         videos=1,
         e2e_variants=("hsp_priv",),
