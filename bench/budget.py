@@ -10,6 +10,7 @@ one solver iteration, one planner iteration): a bigger body shows, more iteratio
   python bench/budget.py                     # compile every program, print one JSON line each
   python bench/budget.py --check             # and exit 1 if a figure rose > 20 % above the table
   python bench/budget.py --update            # write the table (a commit of its own, saying why)
+  python bench/budget.py --markdown          # the table beside its GPU figures, for the docs
   python bench/budget.py --programs step/threading --time 5 --out r.jsonl   # GPU: time calls
 
 Programs (the preset `paper` of rgen_jax/pipeline/config.py; every task-dependent one on
@@ -354,7 +355,8 @@ def _worker(name: str, time_calls: int) -> dict:
 
 
 def run_all(names, jobs: int, time_calls: int = 0, log=print) -> dict[str, dict]:
-    """Measure `names`, each in a fresh process (one compile each, `jobs` at a time)."""
+    """Measure `names` in `jobs` worker processes (started fresh, so that a worker's JAX
+    settings are the budget's own)."""
     rows = {}
     if jobs <= 1:
         for n in names:
@@ -362,8 +364,7 @@ def run_all(names, jobs: int, time_calls: int = 0, log=print) -> dict[str, dict]
             log(json.dumps(rows[n]))
         return rows
     ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx,
-                                                max_tasks_per_child=1) as pool:  # fmt: skip
+    with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
         futures = {pool.submit(_worker, n, time_calls): n for n in names}
         for f in concurrent.futures.as_completed(futures):
             rows[futures[f]] = f.result()
@@ -433,6 +434,29 @@ def write_table(path: pathlib.Path, rows: dict[str, dict], old: dict) -> None:
     tmp.replace(path)
 
 
+def markdown(table: dict) -> str:
+    """The table as Markdown: the CPU figures of each program beside its GPU figures, with the
+    bytes accessed per millisecond of a GPU call where one was timed."""
+    lines = [
+        "| program | sizes | GFLOP | GB accessed | argument GB | temporary GB | CPU compile s "
+        "| GPU: card, date, figure | GPU ms per call | CPU GB accessed per GPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, row in table["programs"].items():
+        sizes = ", ".join(f"{k} {v}" for k, v in row["sizes"].items())
+        gpu = table.get("gpu", {}).get(name) or [{}]
+        for i, g in enumerate(gpu):
+            cpu = [f"{row['flops'] / 1e9:.1f}", f"{row['bytes_accessed'] / 1e9:.1f}",
+                   f"{row['argument_bytes'] / 1e9:.2f}", f"{row['temp_bytes'] / 1e9:.2f}",
+                   f"{row['compile_s']:.0f}"]  # fmt: skip
+            ms = g.get("ms_per_call")
+            rate = f"{row['bytes_accessed'] / 1e9 / (ms / 1e3):.0f}" if ms else "-"
+            card = f"{g['card']}, {g['date']}: {g['figure']}" if g else "-"
+            head = [name, sizes, *cpu] if i == 0 else ["", "", *[""] * len(cpu)]
+            lines.append("| " + " | ".join([*head, card, f"{ms:,.0f}" if ms else "-", rate]) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
@@ -455,7 +479,15 @@ def main(argv=None) -> int:
         help="also run each program N times on real inputs (a GPU)",
     )
     p.add_argument("--out", help="append the JSON lines here")
+    p.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the table as Markdown (docs/benchmarks.md), compiling nothing",
+    )
     args = p.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(args.table.read_text())))
+        return 0
     if args.jobs < 1 or args.time < 0:
         p.error("--jobs must be >= 1 and --time >= 0")
     if args.update and (args.time or set(args.programs) != set(PROGRAMS)):

@@ -61,7 +61,7 @@ def main(argv=None) -> int:
     p.add_argument("--chunks", type=int, default=4, help="timed calls after the first")
     p.add_argument("--capacity", type=int, default=200, help="replay slots per environment")
     p.add_argument("--out", help="append the JSON lines to this file too")
-    p.add_argument("--lock", help="ignored (bench/_jobs.sh passes it)")
+    p.add_argument("--lock", help="ignored (the GPU queue of earlier scripts passed it)")
     args = p.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")
     task = tasks.make(args.task, "D2")
