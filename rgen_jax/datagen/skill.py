@@ -74,7 +74,9 @@ class SkillGen:
             )
         m = task.model
         self.ref_bodies = [m.body(s.reference_object).id for s in self.stages]
-        self.planner = planner_lib.Planner(m, config.planner)
+        self.planner = planner_lib.Planner(
+            m, config.planner, planner_lib.carried_candidates(self.ref_bodies)
+        )
         self.connect_steps = config.planner.steps
         self.skill_steps = int(sources.length.max())  # every stage's skill scan is this long
         self.n_steps = len(self.stages) * (self.connect_steps + self.skill_steps)

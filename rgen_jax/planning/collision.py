@@ -87,8 +87,8 @@ class Scene:
     Attributes:
       qpos: full qpos (objects, fingers); the arm joints are replaced per checked configuration.
       pos, rot: (M, 3), (M, 3, 3) world poses of the obstacle geoms.
-      carried: (M, n, 3) covering-sphere centres of each obstacle geom in the hand frame.
-      carried_radius: (M, n) their radii where the geom belongs to the attached body, else < 0.
+      carried: (S, 3) covering-sphere centres of the attached body's geoms in the hand frame.
+      carried_radius: (S,) their radii; < 0 for padding and where nothing is attached.
       is_attached: (M,) the geom belongs to the attached body (not an obstacle).
     """
 
@@ -106,9 +106,16 @@ class CollisionChecker:
     Args:
       model: a scene containing the Panda.
       margin: clearance (m) a free configuration keeps.
+      carried_bodies: the bodies a query may attach (`scene`'s `attached`); default: every body
+        with a free joint that has obstacle geoms. The covering spheres of one of them ride
+        with the hand, padded to the largest of them alone, so a check costs the robot's
+        spheres plus one object's, not every obstacle's. A body outside them that a query
+        attaches is left out of the obstacles and carried by nothing: the caller names each
+        body it may attach.
     """
 
-    def __init__(self, model: mujoco.MjModel, margin: float = 0.005):
+    def __init__(self, model: mujoco.MjModel, margin: float = 0.005,
+                 carried_bodies: tuple[int, ...] | None = None):  # fmt: skip
         self.margin = margin
         self.robot = ctl.RobotIndex.from_model(model)
         self.mjx_model = mjx.put_model(model)
@@ -154,14 +161,22 @@ class CollisionChecker:
         self.obstacle_body = jnp.asarray(model.geom_bodyid[self.obstacles], jnp.int32)
         self._type = jnp.asarray(model.geom_type[self.obstacles], jnp.int32)
         self._size = jnp.asarray(model.geom_size[self.obstacles], jnp.float32)
-        # Each obstacle geom as covering spheres in its body's frame, for when it is carried.
-        per = [_geom_spheres(model, int(g)) for g in self.obstacles]
-        n_max = max(len(p) for p in per) if per else 1
+        # Each body that may be carried as the covering spheres of its obstacle geoms, in the
+        # body's frame, padded to the largest such body (radius < 0: padding).
+        bodies = [int(b) for b in model.geom_bodyid[self.obstacles]]
+        if carried_bodies is None:
+            free = {int(model.jnt_bodyid[j]) for j in range(model.njnt)
+                    if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE}  # fmt: skip
+            carried_bodies = tuple(sorted(free & set(bodies)))
+        per = [[sph for g, b in zip(self.obstacles, bodies, strict=True) if b == body
+                for sph in _geom_spheres(model, int(g))] for body in carried_bodies]  # fmt: skip
+        n_max = max([len(p) for p in per] + [1])
         att_c = np.zeros((len(per), n_max, 3))
         att_r = np.full((len(per), n_max), -1e3)
         for i, spheres in enumerate(per):
             for j, (c, r) in enumerate(spheres):
                 att_c[i, j], att_r[i, j] = c, r
+        self.carried_bodies = jnp.asarray(carried_bodies, jnp.int32).reshape(-1)
         self._att_center = jnp.asarray(att_c, jnp.float32)
         self._att_radius = jnp.asarray(att_r, jnp.float32)
 
@@ -179,19 +194,22 @@ class CollisionChecker:
             `qpos`, join the robot.
         """
         d0 = self.kinematics(qpos[self.robot.arm_qpos], qpos)
-        b = self.obstacle_body
-        world0 = d0.xpos[b][:, None] + jnp.einsum(
-            "mij,mnj->mni", d0.xmat[b].reshape(-1, 3, 3), self._att_center
-        )
+        match = self.carried_bodies == attached
+        if self._att_center.shape[0]:
+            i = jnp.argmax(match)
+            b = jnp.maximum(jnp.asarray(attached), 0)
+            world0 = d0.xpos[b] + self._att_center[i] @ d0.xmat[b].reshape(3, 3).T
+            radius = jnp.where(jnp.any(match), self._att_radius[i], -1e3)
+        else:
+            world0, radius = jnp.zeros((1, 3)), jnp.full((1,), -1e3)
         h_rot0 = d0.xmat[self.hand_body].reshape(3, 3)
-        is_att = b == attached
         return Scene(
             qpos=qpos,
             pos=d0.geom_xpos[self.obstacles],
             rot=d0.geom_xmat[self.obstacles].reshape(-1, 3, 3),
             carried=(world0 - d0.xpos[self.hand_body]) @ h_rot0,
-            carried_radius=jnp.where(is_att[:, None], self._att_radius, -1e3),
-            is_attached=is_att,
+            carried_radius=radius,
+            is_attached=self.obstacle_body == attached,
         )
 
     def distance_in(self, scene: Scene, q: jax.Array) -> jax.Array:

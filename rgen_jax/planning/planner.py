@@ -78,6 +78,11 @@ class ConnectPlan:
     q_goal: jax.Array
 
 
+def carried_candidates(ref_bodies) -> tuple[int, ...]:
+    """The bodies `held_object` can return: every stage's reference object but the last's."""
+    return tuple(sorted({int(b) for b in ref_bodies[:-1]}))
+
+
 def held_object(
     ref_bodies: jax.Array, k: jax.Array, grip: jax.Array, in_hand: jax.Array
 ) -> jax.Array:
@@ -99,13 +104,15 @@ _RETREAT_JOINT_MAX = 0.5
 
 
 class Planner:
-    """Connect-segment planner for one scene (resolves names and covering spheres once)."""
+    """Connect-segment planner for one scene (resolves names and covering spheres once);
+    `carried_bodies`: the bodies `plan`'s `attached` may name (`collision.CollisionChecker`)."""
 
-    def __init__(self, model: mujoco.MjModel, config: PlannerConfig = PlannerConfig()):
+    def __init__(self, model: mujoco.MjModel, config: PlannerConfig = PlannerConfig(),
+                 carried_bodies: tuple[int, ...] | None = None):  # fmt: skip
         self.config = config
         self.robot = ctl.RobotIndex.from_model(model)
         self.ik = ik_lib.IK(model, config.ik)
-        self.checker = collision.CollisionChecker(model, margin=config.margin)
+        self.checker = collision.CollisionChecker(model, config.margin, carried_bodies)
         # Jitted so the many collision checks of a plan (RRT, shortcuts, ends) trace it once.
         self._distance_in = jax.jit(self.checker.distance_in)
 

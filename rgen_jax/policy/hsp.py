@@ -277,7 +277,9 @@ class HSP:
         self.n_stages = len(self.stages)
         m = task.model
         self.ref_bodies = jnp.asarray([m.body(s.reference_object).id for s in self.stages])
-        self.planner = planner_lib.Planner(m, config.planner)
+        self.planner = planner_lib.Planner(
+            m, config.planner, planner_lib.carried_candidates(np.asarray(self.ref_bodies))
+        )
         terms = [s.termination for s in self.stages]
         self._terms = [(lambda d, f=f: f(d)) if f is not None else task.success for f in terms]
 
