@@ -439,8 +439,9 @@ def markdown(table: dict) -> str:
     bytes accessed per millisecond of a GPU call where one was timed."""
     lines = [
         "| program | sizes | GFLOP | GB accessed | argument GB | temporary GB | CPU compile s "
-        "| GPU: card, date, figure | GPU ms per call | CPU GB accessed per GPU s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| GPU: card, date, figure | GPU ms per call | CPU GB accessed per GPU s "
+        "| the GPU's XLA: GFLOP, GB accessed, temporary GB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, row in table["programs"].items():
         sizes = ", ".join(f"{k} {v}" for k, v in row["sizes"].items())
@@ -453,7 +454,11 @@ def markdown(table: dict) -> str:
             rate = f"{row['bytes_accessed'] / 1e9 / (ms / 1e3):.0f}" if ms else "-"
             card = f"{g['card']}, {g['date']}: {g['figure']}" if g else "-"
             head = [name, sizes, *cpu] if i == 0 else ["", "", *[""] * len(cpu)]
-            lines.append("| " + " | ".join([*head, card, f"{ms:,.0f}" if ms else "-", rate]) + " |")
+            x = g.get("xla")
+            xla = "-" if not x else (f"{x['flops'] / 1e9:.1f}, {x['bytes_accessed'] / 1e9:.1f}, "
+                                     f"{x['temp_bytes'] / 1e9:.2f}")  # fmt: skip
+            cells = [*head, card, f"{ms:,.0f}" if ms else "-", rate, xla]
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -5,7 +5,8 @@ through `rgen_jax.datagen`'s own loop (`generate`) inside `--lock`, so parallel 
 compile together but never share the card while timed. Prints one JSON line (appended to --out):
 
   {"bench": "gen", "task": ..., "mode": ..., "success_rate": ..., "stage_success": {...},
-   "compile_s": ..., "batch_wall_s": [...], "demos_per_s": ..., "projected_s_to_1000": ...}
+   "compile_s": ..., "batch_wall_s": [...], "demos_per_s": ..., "program_temp_gib": ...,
+   "peak_gib": ..., "projected_s_to_1000": ...}
 
 projected_s_to_1000 = compile_s + (batches needed for 1000 kept demos at the measured rate) x
 the mean batch time: an extrapolation, labelled as such; `--num 1000` measures it directly.
@@ -25,7 +26,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
 from _lock import timed_section  # noqa: E402
-from sim_throughput import _emit  # noqa: E402
+from sim_throughput import _emit, _peak_gb  # noqa: E402
 
 from rgen_jax.datagen import run as gen  # noqa: E402
 
@@ -56,6 +57,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     compiled = jax.jit(run_batch).lower(keys).compile()
     compile_s = time.perf_counter() - t0
+    mem = compiled.memory_analysis()
     parts = pathlib.Path(args.work) / f"{args.task}_{args.mode}_{args.variant}.parts"
     shutil.rmtree(parts, ignore_errors=True)
     with timed_section(args.lock):
@@ -88,6 +90,11 @@ def main(argv=None):
             "unstable_at": stats.get("unstable_at"),
             "attempts_per_s": stats["attempts"] / sum(walls),
             "demos_per_s": stats["kept"] / sum(walls),
+            # XLA's plan for the batch program (any device), and the device's peak in use
+            # over the whole run (a GPU; None where the backend keeps no such count).
+            "program_temp_gib": round(mem.temp_size_in_bytes / 2**30, 2),
+            "program_out_gib": round(mem.output_size_in_bytes / 2**30, 2),
+            "peak_gib": None if _peak_gb() is None else round(_peak_gb(), 2),
             "projected_s_to_1000": (
                 compile_s + math.ceil(1000 / kept_per_batch) * mean_wall if stats["kept"] else None
             ),
