@@ -37,6 +37,10 @@ class PlannerConfig:
       still under a lid it lifted, or fingers beside the drawer handle they pulled start there;
       planned from the start itself, the whole path would keep only that start's clearance and
       could push the drawer shut on its way. 0 turns it off.
+    check_chunk: configurations whose distances one pass computes where a plan checks many at
+      once (its ends and both straight lines, 323 at the defaults): the passes run in sequence,
+      so the check's memory is that of `check_chunk` configurations, not all of them (a batch
+      of 2304 plans asked for 27 GB at once on a GPU). 0: all in one pass.
     ik: IK settings.
     rrt: RRT-connect settings.
     """
@@ -46,6 +50,7 @@ class PlannerConfig:
     margin: float = 0.005
     end_slack: float = 0.02
     retreat: float = 0.05
+    check_chunk: int = 64
     ik: ik_lib.IKConfig = ik_lib.IKConfig()
     rrt: rrt_lib.RRTConfig = rrt_lib.RRTConfig()
 
@@ -76,6 +81,18 @@ class ConnectPlan:
     clearance: jax.Array
     ends_ok: jax.Array
     q_goal: jax.Array
+
+
+def chunked_map(fn, xs: jax.Array, chunk: int) -> jax.Array:
+    """`jax.vmap(fn)(xs)` over the leading axis, `chunk` rows per pass in sequence (the rows
+    padded with the last to a multiple of `chunk`); `chunk` 0 or >= len(xs): one pass."""
+    n = xs.shape[0]
+    if chunk <= 0 or chunk >= n:
+        return jax.vmap(fn)(xs)
+    m = -(-n // chunk)
+    padded = jnp.concatenate([xs, jnp.broadcast_to(xs[-1:], (m * chunk - n, *xs.shape[1:]))])
+    out = jax.lax.map(jax.vmap(fn), padded.reshape(m, chunk, *xs.shape[1:]))
+    return out.reshape(m * chunk, *out.shape[2:])[:n]
 
 
 def carried_candidates(ref_bodies) -> tuple[int, ...]:
@@ -146,13 +163,11 @@ class Planner:
         scene = self.checker.scene(qpos, attached)
         distance = self._distance_in
         n_line = rrt_lib.line_points(cfg.rrt)
-        d = jax.vmap(lambda q: distance(scene, q))(
-            jnp.concatenate([
-                jnp.stack([q_now, sol.q, back.q]),
-                rrt_lib.edge_points(q_now, sol.q, n_line),
-                rrt_lib.edge_points(back.q, sol.q, n_line),
-            ])
-        )  # fmt: skip
+        d = chunked_map(lambda q: distance(scene, q), jnp.concatenate([
+            jnp.stack([q_now, sol.q, back.q]),
+            rrt_lib.edge_points(q_now, sol.q, n_line),
+            rrt_lib.edge_points(back.q, sol.q, n_line),
+        ]), cfg.check_chunk)  # fmt: skip
         d_now, d_goal, d_back = d[0], d[1], d[2]
         # A start inside the margin backs straight out first, where that is a short joint move
         # that leaves the arm clearer.
