@@ -320,6 +320,8 @@ def measure(name: str, time_calls: int = 0, **build_args) -> dict:
         t2 = time.perf_counter()
         compiled = lowered.compile()
         t3 = time.perf_counter()
+        # A bounded job that is cut off while timing keeps what it learnt.
+        print(f"budget: {name} compiled in {t3 - t2:.0f} s", file=sys.stderr, flush=True)
     finally:
         jax.config.update("jax_disable_most_optimizations", old[0])
         jax.config.update("jax_default_matmul_precision", old[1])

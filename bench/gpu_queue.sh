@@ -3,18 +3,22 @@
 # one device call: JSON lines appended to OUT/results.jsonl (copy the new ones to docs/bench/),
 # each job's log in OUT/<job>.log, the card in OUT/card.txt. A job starts only while the whole
 # queue's deadline (QUEUE_S seconds, default 540: a 600 s device call) leaves it its own bound;
-# FROM=N starts at job N (the next call of a queue that ran out of time).
+# FROM=N starts at job N (the next call of a queue that ran out of time; job 2 needs job 1's
+# source demos, which a later call collects again).
 #
 #   bash bench/gpu_queue.sh OUT                  # everything pending, highest priority first
-#   QUEUE_S=300 FROM=4 bash bench/gpu_queue.sh OUT
+#   QUEUE_S=540 FROM=3 bash bench/gpu_queue.sh OUT
 #
 # Jobs (issue: what it measures):
-#   1-4  issue 52: the budget's programs compiled for the GPU (XLA's figures there) and timed,
-#        5 calls each (bench/budget.py --time): the step of Threading and Coffee, the
-#        residual-RL chunk and the evaluation rollout, the BC update, the generation batch;
-#   5    issue 56: the residual-RL loop's environment steps/s at 1024 and 4096 environments
-#        (bench/rl_throughput.py), the figure the RL issue gates on;
-#   6-7  issue 55: unstable environments of random actions at 4096, Threading and Coffee
+#   1-2  issue 53: 10 scripted Threading D0 source demos, then skill-mode generation at D2 at
+#        the paper's gen_batch 2304 (attempts/s, success, the batch program's memory and the
+#        card's peak; bench/gen_rates.py);
+#   3-5  issue 52: the budget's rows the GPU has not given yet (bench/budget.py --time: the
+#        residual-RL chunk, the evaluation rollout, the generation batch), compiled for the GPU
+#        and timed;
+#   6    issue 56: the residual-RL loop's environment steps/s at 1024 and 4096 environments
+#        (bench/rl_throughput.py);
+#   7-8  issue 55: unstable environments of random actions at 4096, Threading and Coffee
 #        (bench/sim_throughput.py).
 set -uo pipefail
 out=${1:?usage: gpu_queue.sh OUT}
@@ -24,6 +28,8 @@ here=$(dirname "$0")
 gpu_check || exit 1
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/card.txt"
 deadline=$((SECONDS + ${QUEUE_S:-540}))
+work=${WORK:-/tmp/gpu_queue}
+mkdir -p "$work"
 n=0
 job() {  # NAME BOUND_S CMD...: run CMD under BOUND_S if the deadline leaves that much
   local name=$1 bound=$2
@@ -38,11 +44,15 @@ job() {  # NAME BOUND_S CMD...: run CMD under BOUND_S if the deadline leaves tha
   timeout "$bound" "$@" >"$out/$name.log" 2>&1
   echo "[queue] $n $name rc=$? $((SECONDS - t0)) s"
 }
-budget="python3 $here/budget.py --jobs 1 --time 5 --out $out/results.jsonl --programs"
-job budget_step 150 $budget step/threading step/coffee
-job budget_rl_eval 240 $budget rl eval
-job budget_bc 90 $budget bc/skill
-job budget_generate 120 $budget generate
+src=$work/threading_D0.hdf5
+job source 150 python3 -m rgen_jax.demos --task threading --num 10 --variant D0 --batch 16 \
+  --no-cameras --seed 0 --overwrite --out "$src"
+job gen_2304 380 python3 "$here/gen_rates.py" --task threading --mode skill --source "$src" \
+  --batch 2304 --batches 1 --work "$work/gen" --out "$out/results.jsonl"
+budget="python3 $here/budget.py --jobs 1 --out $out/results.jsonl"
+job budget_rl 420 $budget --time 2 --programs rl
+job budget_eval 420 $budget --time 1 --programs eval
+job budget_generate 300 $budget --time 1 --programs generate
 job rl_throughput 300 python3 "$here/rl_throughput.py" --task threading --envs 1024 4096 \
   --batch 256 --updates 8 --chunks 3 --out "$out/results.jsonl"
 for t in threading coffee; do
