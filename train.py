@@ -16,11 +16,13 @@ setting of the preset (e.g. `--set num_generate=200 --set obs=state`).
 """
 
 import argparse
+import pathlib
 import sys
 
 import jax
 
 from rgen_jax import parallel, pipeline
+from rgen_jax.demos import hdf5
 
 STEPS = ("source", "generate", "train", "distill", "finetune", "terms", "refine", "evaluate")
 # Run only when named in --steps: the end-to-end distillation (the paper's section 4.5).
@@ -76,6 +78,15 @@ def main(argv=None) -> int:
         pipeline.distill_stage_ids(cfg, task)
         pipeline.term_stage_ids(cfg, task)
         run = pipeline.Run(args.run or default_run, cfg)
+        if run.root.exists() and not run.root.is_dir():
+            raise ValueError(f"{run.root}: exists and is not a directory (--run)")
+        if args.source is not None:
+            src_args = hdf5.validate(args.source)  # DatasetError names the file and the problem
+            if src_args["task"] != cfg.task:
+                raise ValueError(f"{args.source} holds {src_args['task']!r} demos, not "
+                                 f"{cfg.task!r} ones (--source)")  # fmt: skip
+            if pathlib.Path(args.source).resolve() == run.source.resolve():
+                raise ValueError(f"--source {args.source} is the run's own source.hdf5")
         # A step run without the step before it needs what that step leaves (unless its own
         # output exists, when it is skipped).
         needs = {"generate": ("source", run.source, run.generated),
@@ -92,7 +103,7 @@ def main(argv=None) -> int:
             if alone and not made.exists() and not needed.exists():
                 raise FileNotFoundError(f"{needed} missing: run the {before} step first")
         run.write_config()
-    except (ValueError, FileNotFoundError) as err:
+    except (ValueError, OSError) as err:  # OSError: missing, unreadable, no space or permission
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"run directory: {run.root}")

@@ -15,6 +15,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
+from rgen_jax import paths  # noqa: E402
 from rgen_jax.demos import collect  # noqa: E402
 from rgen_jax.sim import render  # noqa: E402
 
@@ -29,8 +30,17 @@ def main(argv=None) -> int:
     p.add_argument("--every", type=int, default=2, help="keep every n-th step")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
+    try:
+        paths.check_output(args.out, overwrite=True)
+        task = tasks.make(args.task, args.variant)
+        names = [task.model.camera(i).name for i in range(task.model.ncam)]
+        unknown = sorted(set(args.cameras) - set(names))
+        if unknown:
+            raise ValueError(f"--cameras {unknown} are not cameras of {args.task} ({names})")
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     jax.config.update("jax_default_matmul_precision", "highest")
-    task = tasks.make(args.task, args.variant)
     task.env_config = dataclasses.replace(
         task.env_config,
         cameras=tuple(args.cameras),

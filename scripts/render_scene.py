@@ -15,6 +15,7 @@ import jax  # noqa: E402
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 import tasks  # noqa: E402
+from rgen_jax import paths  # noqa: E402
 from rgen_jax.sim import Env, EnvConfig, RenderConfig, Renderer, save_png  # noqa: E402
 from tasks.common import load_model  # noqa: E402
 
@@ -31,6 +32,15 @@ def main(argv=None):
     p.add_argument("--size", type=int, nargs="+", default=[84, 256])
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
+    try:
+        paths.check_output(args.out, folder=True)
+        if args.scene not in tasks.REGISTRY and not pathlib.Path(args.scene).is_file():
+            raise ValueError(
+                f"{args.scene}: no such file, and not a task ({sorted(tasks.REGISTRY)})"
+            )
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if args.scene in tasks.REGISTRY:
         task = tasks.make(args.scene, args.variant, env_config=EnvConfig(cameras=()))
         model, env = task.model, task.make_env()
@@ -45,7 +55,8 @@ def main(argv=None):
         for name, image in jax.jit(renderer.render)(data).items():
             path = save_png(pathlib.Path(args.out) / f"{prefix}_{name}_{size}.png", image.rgb)
             print(path)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

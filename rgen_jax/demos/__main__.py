@@ -13,6 +13,7 @@ import sys
 
 import jax
 
+from rgen_jax import paths
 from rgen_jax.demos import collect
 
 
@@ -39,6 +40,7 @@ def main(argv=None) -> int:
     # MJX physics in float32 needs full-precision matmuls (TF32 on GPUs perturbs contacts).
     jax.config.update("jax_default_matmul_precision", "highest")
     try:
+        paths.check_output(args.out, overwrite=args.overwrite)
         summary = collect.collect_dataset(
             args.task, args.out, num=args.num, variant=args.variant, batch=args.batch,
             seed=args.seed, max_attempts=args.max_attempts, cameras=not args.no_cameras,

@@ -4,6 +4,7 @@ the per-task choice of fine-tuned stages (the paper's Table 6 by default)."""
 import dataclasses
 import json
 import pathlib
+import shutil
 
 from rgen_jax.policy import hsp as hsp_lib
 from rgen_jax.policy import networks as nets
@@ -319,10 +320,17 @@ class Run:
                     "use another --run or delete it"
                 )
             return
-        self.root.mkdir(parents=True, exist_ok=True)
+        created = not self.root.exists()
         tmp = path.with_name("config.json.tmp")
-        tmp.write_text(json.dumps(mine, indent=2))
-        tmp.replace(path)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            tmp.write_text(json.dumps(mine, indent=2))
+            tmp.replace(path)
+        except OSError:  # no space or permission: leave nothing behind
+            tmp.unlink(missing_ok=True)
+            if created:
+                shutil.rmtree(self.root, ignore_errors=True)
+            raise
 
 
 def load_config(root: str | pathlib.Path) -> PipelineConfig:
