@@ -10,6 +10,7 @@ import pathlib
 import subprocess
 import sys
 
+import h5py
 import numpy as np
 import pytest
 
@@ -27,7 +28,10 @@ SCRIPTS = ROOT / "scripts"
 
 # (id, argv, words the error line must hold). Inputs in the scratch folder: notes.txt (not
 # HDF5), afile (a regular file), adir/ (an empty folder), coffee.hdf5 (a valid file of another
-# task), made.hdf5 (an existing output), run_other/ (a run directory made with other settings).
+# task), layout.hdf5 (HDF5 of another layout), made.hdf5 (an existing output), run_other/ (a run
+# directory made with other settings). Unreadable and unwritable paths are left out: the tests
+# may run as root, who reads and writes everything; a path under a file stands in for a write
+# that fails.
 CASES = [
     ("train-source-missing", [*TRAIN, "--task", "threading", "--source", "missing.hdf5",
                               "--run", "R"], ["missing.hdf5", "no such file"]),
@@ -41,6 +45,8 @@ CASES = [
      ["afile", "not a directory"]),
     ("train-run-other-settings", [*TRAIN, "--task", "threading", "--preset", "smoke",
                                   "--run", "run_other"], ["run_other", "other settings"]),
+    ("train-source-other-layout", [*TRAIN, "--task", "threading", "--source", "layout.hdf5",
+                                   "--run", "R"], ["layout.hdf5", "missing 'data'"]),
     ("train-unknown-task", [*TRAIN, "--task", "sewing", "--run", "R"], ["sewing"]),
     ("evaluate-run-missing", [*EVALUATE, "--run", "R"], ["R", "not a run directory"]),
     ("evaluate-run-a-file", [*EVALUATE, "--run", "afile"], ["afile", "not a run directory"]),
@@ -50,6 +56,10 @@ CASES = [
                                  "--out", "g.hdf5"], ["notes.txt", "not a readable HDF5"]),
     ("datagen-source-other-task", [*DATAGEN, "--task", "threading", "--source", "coffee.hdf5",
                                    "--out", "g.hdf5"], ["coffee.hdf5", "'coffee'"]),
+    ("datagen-output-exists", [*DATAGEN, "--task", "coffee", "--source", "coffee.hdf5",
+                               "--out", "made.hdf5"], ["made.hdf5", "exists"]),
+    ("datagen-source-other-layout", [*DATAGEN, "--task", "threading", "--source", "layout.hdf5",
+                                     "--out", "g.hdf5"], ["layout.hdf5", "missing 'data'"]),
     ("export-dataset-missing", [*EXPORT, "--dataset", "missing.hdf5", "--out", "L"],
      ["missing.hdf5", "no such file"]),
     ("export-dataset-not-hdf5", [*EXPORT, "--dataset", "notes.txt", "--out", "L"],
@@ -94,6 +104,8 @@ def scratch(tmp_path_factory):
     (root / "afile").write_text("a regular file\n")
     (root / "adir").mkdir()
     (root / "made.hdf5").write_bytes(b"an output that exists")
+    with h5py.File(root / "layout.hdf5", "w") as f:
+        f.create_group("observations")
     n = 3
     demo = {
         "actions": np.zeros((n, 7)),
