@@ -122,6 +122,7 @@ _ORDER = (
     "test_coffee_preparation.py",
     "test_nut_assembly.py",
     "test_coffee.py",
+    "test_cli_errors.py",  # 27 commands in subprocesses, about 2 minutes
     "test_controller.py",
     "test_rl.py",
     "test_export.py",
@@ -131,6 +132,7 @@ _ORDER = (
     "test_hsp.py",
     "test_render.py",
     "test_distill.py",
+    "test_budget.py",
 )
 
 
