@@ -3,22 +3,23 @@
 # one device call: JSON lines appended to OUT/results.jsonl (copy the new ones to docs/bench/),
 # each job's log in OUT/<job>.log, the card in OUT/card.txt. A job starts only while the whole
 # queue's deadline (QUEUE_S seconds, default 540: a 600 s device call) leaves it its own bound;
-# FROM=N starts at job N (the next call of a queue that ran out of time; job 2 needs job 1's
-# source demos, which a later call collects again).
+# FROM=N starts at job N (the next call of a queue that ran out of time; a generation job needs
+# the source job before it, so a later call starts at that source job).
 #
 #   bash bench/gpu_queue.sh OUT                  # everything pending, highest priority first
-#   QUEUE_S=540 FROM=3 bash bench/gpu_queue.sh OUT
+#   QUEUE_S=540 FROM=11 bash bench/gpu_queue.sh OUT
 #
 # Jobs (issue: what it measures):
 #   1-2  issue 53: 10 scripted Threading D0 source demos, then skill-mode generation at D2 at
 #        the paper's gen_batch 2304 (attempts/s, success, the batch program's memory and the
 #        card's peak; bench/gen_rates.py);
-#   3-5  issue 52: the budget's rows the GPU has not given yet (bench/budget.py --time: the
-#        residual-RL chunk, the evaluation rollout, the generation batch), compiled for the GPU
-#        and timed;
-#   6    issue 56: the residual-RL loop's environment steps/s at 1024 and 4096 environments
+#   3-10 issue 53: the same for Coffee, Three Piece Assembly, Nut Assembly and Coffee
+#        Preparation at batch 512 (their rates; each source job before its generation);
+#   11-13 the budget's rows the GPU has not given yet (bench/budget.py --time: the residual-RL
+#        chunk, the evaluation rollout, the generation batch), compiled for the GPU and timed;
+#   14   issue 56: the residual-RL loop's environment steps/s at 1024 and 4096 environments
 #        (bench/rl_throughput.py);
-#   7-8  issue 55: unstable environments of random actions at 4096, Threading and Coffee
+#   15-16 issue 55: unstable environments of random actions at 4096, Threading and Coffee
 #        (bench/sim_throughput.py).
 set -uo pipefail
 out=${1:?usage: gpu_queue.sh OUT}
@@ -49,6 +50,13 @@ job source 150 python3 -m rgen_jax.demos --task threading --num 10 --variant D0 
   --no-cameras --seed 0 --overwrite --out "$src"
 job gen_2304 380 python3 "$here/gen_rates.py" --task threading --mode skill --source "$src" \
   --batch 2304 --batches 1 --work "$work/gen" --out "$out/results.jsonl"
+for t in coffee three_piece_assembly nut_assembly coffee_preparation; do
+  job "source_$t" 150 python3 -m rgen_jax.demos --task "$t" --num 10 --variant D0 --batch 16 \
+    --no-cameras --seed 0 --overwrite --out "$work/${t}_D0.hdf5"
+  job "gen_$t" 300 python3 "$here/gen_rates.py" --task "$t" --mode skill \
+    --source "$work/${t}_D0.hdf5" --batch 512 --batches 1 --work "$work/gen_$t" \
+    --out "$out/results.jsonl"
+done
 budget="python3 $here/budget.py --jobs 1 --out $out/results.jsonl"
 job budget_rl 420 $budget --time 2 --programs rl
 job budget_eval 420 $budget --time 1 --programs eval
