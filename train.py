@@ -81,10 +81,7 @@ def main(argv=None) -> int:
         if run.root.exists() and not run.root.is_dir():
             raise ValueError(f"{run.root}: exists and is not a directory (--run)")
         if args.source is not None:
-            src_args = hdf5.validate(args.source)  # DatasetError names the file and the problem
-            if src_args["task"] != cfg.task:
-                raise ValueError(f"{args.source} holds {src_args['task']!r} demos, not "
-                                 f"{cfg.task!r} ones (--source)")  # fmt: skip
+            hdf5.validate(args.source, cfg.task)  # DatasetError names the file and the problem
             if pathlib.Path(args.source).resolve() == run.source.resolve():
                 raise ValueError(f"--source {args.source} is the run's own source.hdf5")
         # A step run without the step before it needs what that step leaves (unless its own

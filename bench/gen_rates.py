@@ -94,7 +94,7 @@ def main(argv=None):
             # over the whole run (a GPU; None where the backend keeps no such count).
             "program_temp_gib": round(mem.temp_size_in_bytes / 2**30, 2),
             "program_out_gib": round(mem.output_size_in_bytes / 2**30, 2),
-            "peak_gib": None if _peak_gb() is None else round(_peak_gb(), 2),
+            "peak_gib": None if (peak := _peak_gb()) is None else round(peak, 2),
             "projected_s_to_1000": (
                 compile_s + math.ceil(1000 / kept_per_batch) * mean_wall if stats["kept"] else None
             ),

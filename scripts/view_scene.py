@@ -42,9 +42,7 @@ def display_problem() -> str | None:
 
 def demo_states(path: str, index: int, task_name: str) -> tuple[np.ndarray, dict]:
     """(T, nq + nv) stored states of demo `index` of `path` and the file's env_args."""
-    env_args = hdf5.validate(path)
-    if env_args["task"] != task_name:
-        raise ViewerError(f"{path} holds demos of '{env_args['task']}', not '{task_name}'")
+    env_args = hdf5.validate(path, task_name)
     with h5py.File(path, "r") as f:
         names = hdf5.demo_names(f["data"])
         if not 0 <= index < len(names):

@@ -198,9 +198,7 @@ def prepare(task_name: str, variant: str, source: str, mode: str, selection: str
     import tasks  # noqa: PLC0415 (by name: the task registry, imported where a name is resolved)
 
     task = tasks.make(task_name, variant)
-    demos, src_args = hdf5.read_demos(source)
-    if src_args["task"] != task.name:
-        raise ValueError(f"{source} holds {src_args['task']!r} demos, not {task.name!r} ones")
+    demos, _ = hdf5.read_demos(source, task.name)
     names = {s.name for s in task.stages()[:-1]}
     for i, d in enumerate(demos):
         missing = names - set(d["datagen_info"]["subtask_term_signals"])

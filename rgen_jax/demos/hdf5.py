@@ -148,8 +148,9 @@ def _require(group, key, where):
     return group[key]
 
 
-def validate(path: str | pathlib.Path) -> dict:
-    """Check layout and shapes; return env_args. Raises DatasetError naming the first problem."""
+def validate(path: str | pathlib.Path, task: str | None = None) -> dict:
+    """Check layout and shapes (and, given `task`, that the file holds that task's demos);
+    return env_args. Raises DatasetError naming the first problem."""
     path = pathlib.Path(path)
     if path.is_dir():
         raise DatasetError(f"{path}: is a directory, not an HDF5 file")
@@ -172,6 +173,8 @@ def validate(path: str | pathlib.Path) -> dict:
         for key in REQUIRED_ENV_ARGS:
             if key not in env_args:
                 raise DatasetError(f"{path}: env_args lacks '{key}'")
+        if task is not None and env_args["task"] != task:
+            raise DatasetError(f"{path} holds demos of {env_args['task']!r}, not {task!r}")
         demos = [k for k in data if k.startswith("demo_")]
         if not demos:
             raise DatasetError(f"{path}: no demo_<k> groups under data/")
@@ -238,7 +241,8 @@ def _iter_valid(path):
             yield name, _load(f["data"][name])
 
 
-def read_demos(path: str | pathlib.Path) -> tuple[list[dict], dict]:
-    """Validate, then load every demo into numpy arrays (same dict layout as `write_demos`)."""
-    env_args = validate(path)
+def read_demos(path: str | pathlib.Path, task: str | None = None) -> tuple[list[dict], dict]:
+    """Validate (`validate`, with `task`), then load every demo into numpy arrays (same dict
+    layout as `write_demos`)."""
+    env_args = validate(path, task)
     return [demo for _, demo in _iter_valid(path)], env_args
